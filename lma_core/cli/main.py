@@ -1,0 +1,32 @@
+"""The ``lma`` command. Each sub-command lives in its own module and imports heavy packages
+(torch, mujoco, pxr) only when it runs, so ``lma --help`` stays instant."""
+
+from __future__ import annotations
+
+import typer
+
+from lma_core.cli import bench, check
+
+app = typer.Typer(
+    name="lma",
+    help="Physically simulated table-tennis and tennis rallies (LMA). Train, generate, export, benchmark.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+app.add_typer(bench.app, name="bench")
+app.add_typer(check.app, name="check")
+# Sub-command modules register here, one line each:
+
+
+@app.callback()
+def _root() -> None:
+    """LMA rally animation tool."""
+
+
+def main() -> None:  # pragma: no cover - console entry
+    app()
+
+
+if __name__ == "__main__":  # pragma: no cover
+    main()

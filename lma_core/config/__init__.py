@@ -1,0 +1,1 @@
+"""Preset loading: TOML files validated into typed dataclasses."""
