@@ -1,0 +1,19 @@
+"""Shared fixtures. ``shared_data`` is the CMU clip folder beside the repository (CI has it; a
+user's clone does not, and tests that need it skip with a reason)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+SHARED_DATA = (REPO / ".." / "shared" / "data").resolve()
+
+
+@pytest.fixture(scope="session")
+def shared_data() -> Path:
+    """The ``../shared/data`` folder, or skip: it holds the CMU mocap clips, never copied here."""
+    if not (SHARED_DATA / "cmu").is_dir():
+        pytest.skip(f"needs the shared mocap clips at {SHARED_DATA} (present in CI, absent in a user's clone)")
+    return SHARED_DATA
