@@ -1,0 +1,150 @@
+"""Episode, ball-machine and reward settings of the sport environments (paper A.1/A.2).
+
+These are sections of a :class:`lma_core.sim.sport.SportPreset` (``[episode]``, ``[launch]``,
+``[reward]`` in ``presets/<sport>.toml``). Defaults are the table-tennis values; the tennis
+preset overrides what differs.
+
+Geometric ranges are written for **player 0** (who plays from x < 0 and faces +x): "far side"
+means x > 0. For player 1 every range is turned 180 degrees about the world z axis
+((x, y) -> (-x, -y)), which keeps a right-handed player's forehand on the same side.
+Distances are in metres from the net (x = 0) and the centre line (y = 0); heights are world z.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal
+
+Range = tuple[float, float]
+Vec3 = tuple[float, float, float]
+
+
+@dataclass(frozen=True, kw_only=True)
+class LaunchConfig:
+    """The ball machine: where balls start and how they fly into the receiving player's half."""
+
+    first: Literal["toss", "aimed"] = "toss"
+    """First ball of an episode: "toss" (SMPLOlympics table tennis: from above the net, horizontal
+    speed ``first_speed`` toward the player, no aiming) or "aimed" (like every later ball)."""
+    first_origin_lo: Vec3 = (0.0, 0.0, 1.4)
+    """Lower corner of the box the tossed first ball starts in."""
+    first_origin_hi: Vec3 = (0.0, 0.0, 1.4)
+    """Upper corner of the box the tossed first ball starts in."""
+    first_speed: Range = (2.0, 3.0)
+    """Speed (m/s) of the tossed first ball along x, toward the receiving player."""
+    first_vy: Range = (-0.4, 0.4)
+    """Lateral velocity (m/s) of the tossed first ball."""
+    first_vz: Range = (0.0, 0.0)
+    """Vertical velocity (m/s) of the tossed first ball."""
+    origin_lo: Vec3 = (1.37, -0.7625, 1.3)
+    """Lower corner of the launch box of aimed balls (far side: x > 0 for a ball to player 0)."""
+    origin_hi: Vec3 = (1.37, 0.7625, 1.6)
+    """Upper corner of the launch box of aimed balls."""
+    speed: Range = (3.5, 5.0)
+    """Horizontal speed (m/s) of aimed balls along x, toward the receiver (paper: 3.5-5; tennis 12-18)."""
+    net_clearance: float = 0.03
+    """How far (m) above the net top the ball's lowest surface passes, for the flattest aimed ball."""
+    land_y: Range = (-0.6, 0.6)
+    """Lateral range (m) of the aimed landing point in the receiver's half."""
+    land_x_min: float = 0.0
+    """Landing points are at least this far (m) from the net (tennis: deep balls only)."""
+    land_end_margin: float = 0.05
+    """Landing points are at least this far (m) inside the receiver's end line."""
+
+    def __post_init__(self) -> None:
+        for name in ("first_speed", "first_vy", "first_vz", "speed", "land_y"):
+            lo, hi = getattr(self, name)
+            if lo > hi:
+                raise ValueError(f"{name}: lower bound {lo} above upper bound {hi}")
+        if self.speed[0] <= 0 or self.first_speed[0] < 0:
+            raise ValueError("speed: launch speeds toward the receiver must be positive")
+
+
+@dataclass(frozen=True, kw_only=True)
+class EpisodeConfig:
+    """Rules of a point (faults, time limits) and the targets p_self*, p_ball* (paper A.1)."""
+
+    max_episode_s: float = 20.0
+    """Time limit (s) of an episode; reaching it truncates (not terminates) the episode."""
+    max_shot_s: float = 3.0
+    """A ball with no racket hit for this long (s) is dead (rolling, stuck on the net):
+    the receiver missed it if it had bounced in, else the striker's shot failed."""
+    relaunch_delay_s: float = 0.5
+    """Task mode: seconds after a successful landing before the machine launches the next ball
+    (earlier if the ball bounces again or leaves play)."""
+    ball_max_height: float = 1.8
+    """Ball above this height (m, world z) is a fault of the striker (SMPLOlympics: 1.8 table
+    tennis, 6 tennis)."""
+    out_of_play_x: float = 4.0
+    """Ball farther than this (m) from the net along x is out of play."""
+    out_of_play_y: float = 3.0
+    """Ball farther than this (m) from the centre line along y is out of play."""
+    below_surface_margin: float = 0.1
+    """Ball centre this far (m) below the playing surface is out of play (fell off the table)."""
+    in_bounds_margin: float = 0.0
+    """A landing counts as inside when the contact point is within the half plus this margin (m)."""
+    volley_is_fault: bool = False
+    """Hitting the ball before it bounced in one's own half is a fault (table-tennis rule; off by
+    default because SMPLOlympics and the paper do not check it)."""
+    fall_height: float = 0.15
+    """A player falls when any non-foot body origin is below this height (m, PHC's value)."""
+    fall_exempt_bodies: tuple[str, ...] = ("L_Ankle", "L_Toe", "R_Ankle", "R_Toe")
+    """Bodies allowed below ``fall_height`` and on the floor (the feet)."""
+    fall_grace_steps: int = 2
+    """Fall checks start this many control steps after a reset (the humanoid settles on its feet)."""
+    first_receiver: Literal["random", "player_0", "player_1"] = "random"
+    """Two-player modes: who receives the machine's first ball of an episode."""
+    target_x: Range = (0.3, 1.2)
+    """p_ball*: distance range (m) from the net of the random landing target in the opponent's half."""
+    target_y: Range = (-0.6, 0.6)
+    """p_ball*: lateral range (m) of the random landing target."""
+    self_target_x: float = 2.0
+    """p_self*: distance (m) from the net of the agent's target position (SMPLOlympics: the
+    stance line 2 m from the net in table tennis, the baseline in tennis)."""
+    self_target_z: float = 0.75
+    """p_self*: target pelvis height (m, SMPLOlympics' 0.75)."""
+    forehand_offset: float = 0.6
+    """p_self*: lateral shift (m) of the pelvis target from the predicted ball crossing when the
+    ball comes on the racket side, so that the racket, not the body, meets the ball."""
+    backhand_offset: float = 0.0
+    """p_self*: lateral shift (m) toward the racket side when the ball comes on the other side."""
+    max_events_per_step: int = 4
+    """Ball contacts handled per control step, in time order; more in one step are dropped."""
+
+    def __post_init__(self) -> None:
+        if self.max_episode_s <= 0 or self.max_shot_s <= 0:
+            raise ValueError("max_episode_s and max_shot_s must be positive")
+        if self.max_events_per_step < 1:
+            raise ValueError("max_events_per_step must be at least 1")
+        for name in ("target_x", "target_y"):
+            lo, hi = getattr(self, name)
+            if lo > hi:
+                raise ValueError(f"{name}: lower bound {lo} above upper bound {hi}")
+
+
+@dataclass(frozen=True, kw_only=True)
+class RewardConfig:
+    """Which task reward r_g (paper Eq. 5 or Eq. 6) and how it mixes with match and style terms."""
+
+    formula: Literal["table_tennis", "tennis"] = "table_tennis"
+    """r_g: "table_tennis" = paper Eq. 5, "tennis" = paper Eq. 6."""
+    match_win: float = 100.0
+    """r_match for the winner of a point in match mode (paper: +100)."""
+    match_loss: float = -100.0
+    """r_match for the loser of a point in match mode (paper: -100)."""
+    task_weight: float = 1.0
+    """Weight of r_g when a style reward (r_AMP) is plugged in (paper, tennis task stage: 0.5)."""
+    style_weight: float = 0.0
+    """Weight of the style reward when one is plugged in (paper, tennis task stage: 0.5)."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class EnvSections:
+    """The three sections as one value (convenience for code that builds them without a preset)."""
+
+    episode: EpisodeConfig = field(default_factory=EpisodeConfig)
+    """Rules of a point and targets."""
+    launch: LaunchConfig = field(default_factory=LaunchConfig)
+    """Ball machine."""
+    reward: RewardConfig = field(default_factory=RewardConfig)
+    """Reward selection and weights."""
