@@ -5,7 +5,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from lma_core.config.loader import to_dict
 from lma_core.rally.format import Events, Rally, Shots
+from lma_core.sim.config import SceneConfig
 from lma_core.skeleton.smpl import BODY_PARENTS, NEUTRAL_OFFSETS_ZUP_BODY
 
 
@@ -55,7 +57,7 @@ def fk_np(root_pos: np.ndarray, local_quat: np.ndarray, offsets: np.ndarray) -> 
     return pos, np.array([matrix_to_quat_np(r) for r in rot])
 
 
-def make_rally(num_frames: int = 40, seed: int = 0, sport: str = "table_tennis") -> Rally:
+def make_rally(num_frames: int = 40, seed: int = 0, sport: str = "table_tennis", scene: SceneConfig | None = None) -> Rally:
     """Two players swaying and swinging on either side of the net, a ball flying between them."""
     rng = np.random.default_rng(seed)
     t = np.arange(num_frames) / 30.0
@@ -99,5 +101,5 @@ def make_rally(num_frames: int = 40, seed: int = 0, sport: str = "table_tennis")
     return Rally(root_pos=root_pos, local_quat=local, body_pos=body_pos, body_quat=body_quat,
                  ball_pos=ball_pos, ball_quat=ball_quat, racket_pos=racket_pos, racket_quat=racket_quat,
                  offsets=offsets, betas=np.zeros((2, 10)), events=events, shots=shots,
-                 meta={"sport": sport, "mode": "match", "seed": seed, "fps": 30.0,
+                 meta={"sport": sport, "mode": "match", "seed": seed, "fps": 30.0, "scene": to_dict(scene or SceneConfig()),
                        "players": [{"name": "synthetic"}, {"name": "synthetic"}]})
