@@ -1,7 +1,7 @@
 """The proxy body: triangle meshes of the simulated humanoid's collision geoms, rigidly skinned.
 
 Where no SMPL model file is supplied, this is what an animator sees in USD: the very capsules and
-boxes the physics used (``lma_core.sim.constants``), sized for the player's own offsets the way
+boxes the physics used (``lma_core.sim.humanoid``), sized for the player's own offsets the way
 the humanoid builder sizes them, each vertex bound with weight 1 to the body that owns the geom.
 All geometry is in the rest pose of the body frame (identity rotations, Z-up, facing +x).
 """
@@ -12,9 +12,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from lma_core.sim import constants as hc
+from lma_core.sim.humanoid import body_geom_shapes
 from lma_core.skeleton.fk import rest_joint_positions
-from lma_core.skeleton.smpl import BODY_NAMES, NEUTRAL_OFFSETS_ZUP_BODY
+from lma_core.skeleton.smpl import BODY_NAMES
 
 CAPSULE_SEGMENTS = 12
 """Vertices around a capsule (and sphere) ring."""
@@ -92,26 +92,17 @@ def capsule_mesh(a: np.ndarray, b: np.ndarray, radius: float,
     return np.array(pts), np.array(nrm), np.array(counts, np.int32), np.array(idx, np.int32)
 
 
-def _bone(offsets: np.ndarray, a: str, b: str) -> float:
-    pa = offsets[_BODY[a]]
-    pb = offsets[_BODY[b]] if b else np.zeros(3)
-    return float(np.linalg.norm(pa - pb))
-
-
 def proxy_parts(offsets: np.ndarray) -> list[MeshPart]:
-    """Mesh parts of every collision geom for one player's offsets ``(24, 3)`` (body frames).
-
-    Capsules span their fractions of the bone to the named child; boxes scale with the ratio of
-    their reference bone to the neutral one (``BOX_SCALE_BONE``), as the humanoid builder does.
-    """
+    """Mesh parts of every collision geom for one player's offsets ``(24, 3)`` (body frames),
+    sized by the humanoid builder itself (:func:`lma_core.sim.humanoid.body_geom_shapes`)."""
     parts = []
-    for body, (radius, child, f0, f1) in hc.CAPSULES.items():
-        bone = offsets[_BODY[child]]
-        parts.append(MeshPart(_BODY[body], *capsule_mesh(f0 * bone, f1 * bone, radius)))
-    for body, (center, half) in hc.BOXES.items():
-        a, b = hc.BOX_SCALE_BONE[body]
-        s = _bone(offsets, a, b) / _bone(NEUTRAL_OFFSETS_ZUP_BODY, a, b)
-        parts.append(MeshPart(_BODY[body], *box_mesh(s * np.asarray(center), s * np.asarray(half))))
+    for body, shape in body_geom_shapes(offsets).items():
+        if shape[0] == "capsule":
+            _, radius, p0, p1 = shape
+            parts.append(MeshPart(_BODY[body], *capsule_mesh(np.asarray(p0), np.asarray(p1), radius)))
+        else:
+            _, centre, half = shape
+            parts.append(MeshPart(_BODY[body], *box_mesh(np.asarray(centre), np.asarray(half))))
     return sorted(parts, key=lambda p: p.body)
 
 

@@ -163,26 +163,23 @@ def build_ball(stage: Usd.Stage, path: Sdf.Path, motion: Motion, radius: float) 
 
 
 def build_racket(stage: Usd.Stage, path: Sdf.Path, motion: Motion, player: int, racket) -> UsdGeom.Xform:
-    """One racket: the face (a thin disc, normal = the frame's x axis) and a handle towards the wrist.
-
-    In the racket frame z points from the wrist to the face centre (the hand's direction), so
-    the handle lies along -z below the face's rim.
-    """
+    """One racket in the simulator's racket frame: origin at the face centre, x along the hand
+    (wrist -> face), z the face normal; the handle continues from the rim back along -x."""
     xf = _animated_xform(stage, path, motion.racket_pos[:, player], motion.racket_quat[:, player])
-    head = UsdGeom.Cylinder.Define(stage, path.AppendChild("Head"))
-    head.CreateAxisAttr(UsdGeom.Tokens.x)
-    head.CreateRadiusAttr(racket.head_radius)
-    head.CreateHeightAttr(2 * racket.head_half_thickness)
     r, h = racket.head_radius, racket.head_half_thickness
-    head.CreateExtentAttr(Vt.Vec3fArray([Gf.Vec3f(-h, -r, -r), Gf.Vec3f(h, r, r)]))
+    head = UsdGeom.Cylinder.Define(stage, path.AppendChild("Head"))
+    head.CreateAxisAttr(UsdGeom.Tokens.z)
+    head.CreateRadiusAttr(r)
+    head.CreateHeightAttr(2 * h)
+    head.CreateExtentAttr(Vt.Vec3fArray([Gf.Vec3f(-r, -r, -h), Gf.Vec3f(r, r, h)]))
     _color(head, RACKET_COLOR)
-    handle = UsdGeom.Cylinder.Define(stage, path.AppendChild("Handle"))
-    handle.CreateAxisAttr(UsdGeom.Tokens.z)
-    handle.CreateRadiusAttr(racket.handle_radius)
-    handle.CreateHeightAttr(racket.handle_length)
     hr, hl = racket.handle_radius, racket.handle_length
-    handle.CreateExtentAttr(Vt.Vec3fArray([Gf.Vec3f(-hr, -hr, -hl / 2), Gf.Vec3f(hr, hr, hl / 2)]))
-    handle.AddTranslateOp().Set(Gf.Vec3d(0.0, 0.0, -(racket.head_radius + hl / 2)))
+    handle = UsdGeom.Cylinder.Define(stage, path.AppendChild("Handle"))
+    handle.CreateAxisAttr(UsdGeom.Tokens.x)
+    handle.CreateRadiusAttr(hr)
+    handle.CreateHeightAttr(hl)
+    handle.CreateExtentAttr(Vt.Vec3fArray([Gf.Vec3f(-hl / 2, -hr, -hr), Gf.Vec3f(hl / 2, hr, hr)]))
+    handle.AddTranslateOp().Set(Gf.Vec3d(-(r + hl / 2), 0.0, 0.0))
     _color(handle, HANDLE_COLOR)
     return xf
 

@@ -20,7 +20,7 @@ entry               shape           dtype    meaning
 ``ball_pos``        (T, 3)          float64  ball centre
 ``ball_quat``       (T, 4)          float64  ball orientation (spin)
 ``racket_pos``      (T, P, 3)       float64  racket head centre
-``racket_quat``     (T, P, 4)       float64  racket frame: x = face normal, z = handle -> head
+``racket_quat``     (T, P, 4)       float64  racket frame: x = wrist -> face, z = face normal
 ``offsets``         (P, J, 3)       float64  child-minus-parent rest offsets (Z-up, body order);
                                              row 0 = pelvis rest position above the floor origin
 ``betas``           (P, B)          float64  SMPL shape coefficients (zeros = mean shape)
