@@ -1,0 +1,319 @@
+"""MuJoCo on CPU threads: N MjData stepped on a persistent thread pool (MuJoCo releases the GIL
+inside ``mj_step``), state gathered into preallocated numpy buffers that the ``WorldState``
+tensors share (``torch.from_numpy``, zero copy).
+
+Fast-ball handling: the ball is small and fast, the physics step (1/120 s) long. When the ball
+could reach the table, net, floor or a racket within ``ball_lookahead`` steps of closing travel,
+that physics step is split into pieces short enough that (a) the ball moves at most
+``ball_refine_travel`` radii per piece relative to the obstacle and (b) pieces are no longer than
+``ball_contact_dt``, so the stiff ball contacts resolve every bounce/hit instead of tunnelling.
+Pieces keep the same ctrl; each thread owns a copy of the model so it can change the timestep.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from concurrent.futures import ThreadPoolExecutor
+
+import mujoco
+import numpy as np
+import torch
+
+from lma_core.errors import SimulationError
+from lma_core.sim.backend import CONTACT_KINDS, WorldState
+from lma_core.sim.scene import Scene
+
+_K = len(CONTACT_KINDS)
+
+
+class MujocoBackend:
+    """``PhysicsBackend`` over ``num_worlds`` MjData of one scene, on ``num_threads`` threads."""
+
+    def __init__(self, scene: Scene, num_worlds: int, num_threads: int | None = None):
+        if num_worlds < 1:
+            raise SimulationError(f"num_worlds must be >= 1, found {num_worlds}")
+        self.scene = scene
+        self.index = ix = scene.index
+        self.model = scene.model
+        self.num_worlds = N = num_worlds
+        self.num_players = P = ix.num_players
+        self.device = torch.device("cpu")
+        threads = max(1, min(num_threads or (torch.get_num_threads() or 1), N))
+        self._models = [self.model] + [copy.deepcopy(self.model) for _ in range(threads - 1)]
+        self._chunks = [range(t * N // threads, (t + 1) * N // threads) for t in range(threads)]
+        self._pool = ThreadPoolExecutor(threads, thread_name_prefix="mjstep") if threads > 1 else None
+        self.datas = [scene.make_data() for _ in range(N)]
+        m = self.model
+        self._nu = m.nu
+        self._na = ix.actuators_per_player
+        if m.nu != P * self._na:
+            raise SimulationError(f"model has {m.nu} actuators, expected {P} x {self._na}")
+        self._dt = scene.preset.physics.timestep
+        self._setup_contact_tables()
+        self._setup_ball_refine()
+        self._body_idx = np.concatenate([p.body_ids for p in ix.players]) if ix.players and not ix.kinematic else np.zeros(0, np.int64)
+        self._racket_idx = np.array([p.racket_body for p in ix.players], dtype=np.int64)
+        self._root_of = m.body_rootid.copy()
+
+        f8 = np.float64
+        self._ctrl = np.zeros((N, m.nu), f8)
+        self._qpos = np.zeros((N, m.nq), f8)
+        self._qvel = np.zeros((N, m.nv), f8)
+        self._xpos = np.zeros((N, m.nbody, 3), f8)
+        self._xquat = np.zeros((N, m.nbody, 4), f8)
+        self._cvel = np.zeros((N, m.nbody, 6), f8)
+        self._subcom = np.zeros((N, m.nbody, 3), f8)
+        nb = 24 if (P and not ix.kinematic) else 0
+        self._b = {
+            "body_pos": np.zeros((N, P, nb, 3), f8), "body_quat": np.zeros((N, P, nb, 4), f8),
+            "body_linvel": np.zeros((N, P, nb, 3), f8), "body_angvel": np.zeros((N, P, nb, 3), f8),
+            "racket_pos": np.zeros((N, P, 3), f8), "racket_quat": np.zeros((N, P, 4), f8),
+            "racket_linvel": np.zeros((N, P, 3), f8),
+            "ball_pos": np.zeros((N, 3), f8), "ball_vel": np.zeros((N, 3), f8),
+            "ball_contact": np.zeros((N, _K), bool), "ball_contact_pos": np.zeros((N, _K, 3), f8),
+            "ball_contact_substep": np.full((N, _K), -1, np.int64),
+            "nonfoot_floor_contact": np.zeros((N, P), bool),
+            "time": np.zeros(N, f8), "unstable": np.zeros(N, bool),
+        }
+        self._warned = np.zeros(N, bool)
+        self._state = WorldState(
+            qpos=torch.from_numpy(self._qpos), qvel=torch.from_numpy(self._qvel),
+            **{k: torch.from_numpy(v) for k, v in self._b.items()},
+        )
+        for w in range(N):
+            self._gather(w)
+        self._derive()
+
+    # ---- lookup tables -------------------------------------------------------------------
+    def _setup_contact_tables(self) -> None:
+        """pair code per (geom1, geom2): 1..K ball contact of kind k-1; K+1+p non-foot ground of player p."""
+        ix, ng = self.index, self.model.ngeom
+        code = np.zeros((ng, ng), np.int16)
+        if ix.ball_geom >= 0:
+            kinds = {"surface": ix.surface_geoms, "net": ix.net_geoms, "floor": ix.floor_geoms}
+            for p, pl in enumerate(ix.players):
+                kinds[f"racket_{p}"] = np.array([pl.racket_geom])
+                kinds[f"body_{p}"] = pl.body_geoms
+            for name, geoms in kinds.items():
+                for g in geoms:
+                    code[ix.ball_geom, g] = code[g, ix.ball_geom] = CONTACT_KINDS.index(name) + 1
+        for p, pl in enumerate(ix.players):
+            nonfoot = np.setdiff1d(pl.body_geoms, pl.foot_geoms)
+            for g in ix.ground_geoms:
+                code[nonfoot, g] = code[g, nonfoot] = _K + 1 + p
+        self._code = code
+
+    def _setup_ball_refine(self) -> None:
+        ix, sc, ph = self.index, self.scene.preset.scene, self.scene.preset.physics
+        self._has_ball = ix.ball_body >= 0
+        if not self._has_ball:
+            return
+        m = self.model
+        self._bq, self._bv = ix.ball_qpos.start, ix.ball_qvel.start
+        # static obstacles as axis-aligned boxes (centre, half size); planes as z-levels
+        boxes, planes = [], []
+        for g in np.concatenate([ix.surface_geoms, ix.net_geoms, ix.floor_geoms]):
+            if m.geom_type[g] == mujoco.mjtGeom.mjGEOM_PLANE:
+                planes.append(float(m.geom_pos[g, 2]))
+            else:
+                boxes.append((m.geom_pos[g].astype(float).tolist(), m.geom_size[g].astype(float).tolist()))
+        self._boxes, self._planes = boxes, planes
+        self._rackets = [(p.racket_body, sc.racket.head_radius) for p in ix.players]
+        self._r = sc.ball.radius
+        self._look = ph.ball_lookahead * ph.timestep
+        self._travel = ph.ball_refine_travel * sc.ball.radius
+        self._min_pieces = max(1, math.ceil(ph.timestep / ph.ball_contact_dt - 1e-9))
+        self._max_pieces = ph.ball_refine_max
+
+    def _pieces(self, m: mujoco.MjModel, d: mujoco.MjData, vel6: np.ndarray) -> int:
+        """How many pieces the next physics step needs for the ball (1 = far from everything)."""
+        q, v, r = d.qpos, d.qvel, self._r
+        bx, by, bz = q[self._bq], q[self._bq + 1], q[self._bq + 2]
+        vx, vy, vz = v[self._bv], v[self._bv + 1], v[self._bv + 2]
+        speed = math.sqrt(vx * vx + vy * vy + vz * vz)
+        closing = 0.0
+        for z0 in self._planes:
+            if bz - r - z0 < self._look * speed:
+                closing = max(closing, speed)
+        for (cx, cy, cz), (hx, hy, hz) in self._boxes:
+            dx = max(abs(bx - cx) - hx, 0.0)
+            dy = max(abs(by - cy) - hy, 0.0)
+            dz = max(abs(bz - cz) - hz, 0.0)
+            if math.sqrt(dx * dx + dy * dy + dz * dz) - r < self._look * speed:
+                closing = max(closing, speed)
+        xpos = d.xpos
+        for body, radius in self._rackets:
+            rx, ry, rz = xpos[body]
+            gap = math.sqrt((bx - rx) ** 2 + (by - ry) ** 2 + (bz - rz) ** 2) - r - radius
+            mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_BODY, body, vel6, 0)
+            rel = speed + math.sqrt(vel6[3] ** 2 + vel6[4] ** 2 + vel6[5] ** 2) + radius * math.sqrt(vel6[0] ** 2 + vel6[1] ** 2 + vel6[2] ** 2)
+            if gap < self._look * rel:
+                closing = max(closing, rel)
+        if closing == 0.0:
+            return 1
+        return min(self._max_pieces, max(self._min_pieces, math.ceil(closing * self._dt / self._travel)))
+
+    # ---- stepping --------------------------------------------------------------------------
+    def _contacts(self, w: int, d: mujoco.MjData, s: int) -> None:
+        n = d.ncon
+        if not n:
+            return
+        con = d.contact
+        g = con.geom
+        codes = self._code[g[:, 0], g[:, 1]]
+        hits = np.flatnonzero(codes)
+        if not hits.size:
+            return
+        b = self._b
+        for i in hits:
+            c = int(codes[i])
+            if c <= _K:
+                k = c - 1
+                if not b["ball_contact"][w, k]:
+                    b["ball_contact"][w, k] = True
+                    b["ball_contact_pos"][w, k] = con.pos[i]
+                    b["ball_contact_substep"][w, k] = s
+            else:
+                b["nonfoot_floor_contact"][w, c - _K - 1] = True
+
+    def _step_chunk(self, t: int) -> None:
+        m = self._models[t]
+        dt, nsub, ball = self._dt, self.index.n_substeps, self._has_ball
+        vel6 = np.zeros(6)
+        for w in self._chunks[t]:
+            if self._b["unstable"][w]:
+                continue
+            d = self.datas[w]
+            d.ctrl[:] = self._ctrl[w]
+            for s in range(nsub):
+                k = self._pieces(m, d, vel6) if ball else 1
+                if k == 1:
+                    mujoco.mj_step(m, d)
+                    self._contacts(w, d, s)
+                else:
+                    m.opt.timestep = dt / k
+                    for _ in range(k):
+                        mujoco.mj_step(m, d)
+                        self._contacts(w, d, s)
+                    m.opt.timestep = dt
+            self._gather(w)
+
+    def step(self, ctrl: torch.Tensor | None) -> None:
+        """Set PD targets ``[N, P, 69]`` and advance one control step (see ``PhysicsBackend``)."""
+        N, P = self.num_worlds, self.num_players
+        if self._nu:
+            if ctrl is None or tuple(ctrl.shape) != (N, P, self._na):
+                raise SimulationError(f"ctrl must have shape {(N, P, self._na)}, found {None if ctrl is None else tuple(ctrl.shape)}")
+            np.copyto(self._ctrl, ctrl.detach().to("cpu", torch.float64).reshape(N, -1).numpy())
+        elif ctrl is not None and ctrl.numel():
+            raise SimulationError(f"this scene has no actuators; ctrl must be None or [N, P, 0], found {tuple(ctrl.shape)}")
+        b = self._b
+        b["ball_contact"][:] = False
+        b["ball_contact_pos"][:] = 0.0
+        b["ball_contact_substep"][:] = -1
+        b["nonfoot_floor_contact"][:] = False
+        if self._pool is None:
+            self._step_chunk(0)
+        else:
+            list(self._pool.map(self._step_chunk, range(len(self._chunks))))
+        self._derive()
+
+    # ---- state -----------------------------------------------------------------------------
+    def _gather(self, w: int) -> None:
+        d = self.datas[w]
+        self._qpos[w] = d.qpos
+        self._qvel[w] = d.qvel
+        self._xpos[w] = d.xpos
+        self._xquat[w] = d.xquat
+        self._cvel[w] = d.cvel
+        self._subcom[w] = d.subtree_com
+        self._b["time"][w] = d.time
+        warn = d.warning.number
+        if warn.any():
+            self._warned[w] = True
+            for i in np.flatnonzero(warn):
+                d.warning[i].number = 0
+
+    def _derive(self) -> None:
+        """Vectorised over worlds: body/racket poses and origin velocities, ball, instability."""
+        b = self._b
+        # cvel is [omega, v] with v the velocity of the point at the root body's subtree com
+        omega = self._cvel[:, :, :3]
+        lever = self._xpos - self._subcom[:, self._root_of]
+        lin = self._cvel[:, :, 3:] + np.cross(omega, lever)
+        if self._body_idx.size:
+            N, P = self.num_worlds, self.num_players
+            idx = self._body_idx
+            np.copyto(b["body_pos"], self._xpos[:, idx].reshape(N, P, 24, 3))
+            np.copyto(b["body_quat"], self._xquat[:, idx].reshape(N, P, 24, 4))
+            np.copyto(b["body_linvel"], lin[:, idx].reshape(N, P, 24, 3))
+            np.copyto(b["body_angvel"], omega[:, idx].reshape(N, P, 24, 3))
+        if self._racket_idx.size and self._racket_idx[0] >= 0:
+            r = self._racket_idx
+            np.copyto(b["racket_pos"], self._xpos[:, r])
+            np.copyto(b["racket_quat"], self._xquat[:, r])
+            np.copyto(b["racket_linvel"], lin[:, r])
+        if self._has_ball:
+            np.copyto(b["ball_pos"], self._qpos[:, self._bq:self._bq + 3])
+            np.copyto(b["ball_vel"], self._qvel[:, self._bv:self._bv + 3])
+        finite = np.isfinite(self._qpos).all(1) & np.isfinite(self._qvel).all(1)
+        b["unstable"][:] = ~finite | self._warned | b["unstable"]
+
+    def state(self) -> WorldState:
+        """The (shared, in-place updated) state after the last step/write/reset."""
+        return self._state
+
+    def _ids(self, world_ids) -> np.ndarray:
+        ids = np.asarray(torch.as_tensor(world_ids).reshape(-1).cpu().numpy(), dtype=np.int64)
+        if ids.size and (ids.min() < 0 or ids.max() >= self.num_worlds):
+            raise SimulationError(f"world ids must be in [0, {self.num_worlds}), found {ids.min()}..{ids.max()}")
+        return ids
+
+    def _clear(self, w: int) -> None:
+        b = self._b
+        b["ball_contact"][w] = False
+        b["ball_contact_pos"][w] = 0.0
+        b["ball_contact_substep"][w] = -1
+        b["nonfoot_floor_contact"][w] = False
+        b["unstable"][w] = False
+        self._warned[w] = False
+
+    def write_state(self, world_ids, qpos: torch.Tensor, qvel: torch.Tensor) -> None:
+        """Overwrite qpos/qvel of some worlds, clear solver warm start and flags, mj_forward."""
+        ids = self._ids(world_ids)
+        qp = torch.as_tensor(qpos).detach().to("cpu", torch.float64).reshape(len(ids), -1).numpy()
+        qv = torch.as_tensor(qvel).detach().to("cpu", torch.float64).reshape(len(ids), -1).numpy()
+        if qp.shape[1] != self.model.nq or qv.shape[1] != self.model.nv:
+            raise SimulationError(f"write_state needs qpos [M, {self.model.nq}] and qvel [M, {self.model.nv}], found {qp.shape}, {qv.shape}")
+        for j, w in enumerate(ids):
+            d = self.datas[w]
+            d.qpos[:] = qp[j]
+            d.qvel[:] = qv[j]
+            d.qacc_warmstart[:] = 0.0
+            mujoco.mj_forward(self.model, d)
+            self._clear(w)
+            self._gather(w)
+        self._derive()
+
+    def reset_worlds(self, world_ids) -> None:
+        """Back to the initial keyframe (time 0)."""
+        for w in self._ids(world_ids):
+            d = self.datas[w]
+            mujoco.mj_resetDataKeyframe(self.model, d, 0)
+            mujoco.mj_forward(self.model, d)
+            self._clear(w)
+            self._gather(w)
+        self._derive()
+
+    def close(self) -> None:
+        """Stop the thread pool (also done when the backend is garbage collected)."""
+        if self._pool is not None:
+            self._pool.shutdown(wait=True)
+            self._pool = None
+
+    def __del__(self) -> None:  # pragma: no cover - interpreter shutdown order varies
+        try:
+            self.close()
+        except Exception:
+            pass
