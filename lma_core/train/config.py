@@ -126,8 +126,6 @@ class TrackingEnvConfig:
     """Episodes are cut after this many seconds (also at the clip's end)."""
     init_ground_margin: float = 0.0
     """Lift applied to the reference root height at reset, metres (penetration safety)."""
-    residual_force: float = 0.0
-    """Root residual force/torque assistance limit (N, N m); 0 = off (no invisible forces)."""
     physics_threads: int = 2
     """Threads of the MuJoCo backend."""
     physics_preset: str = ""
@@ -208,6 +206,8 @@ class DistillConfig:
     """Probability per rollout that the student's action drives the simulator (DAgger); else the teacher's."""
     eval_prior_s: float = 10.0
     """Length of the prior-alone rollouts (z ~ R(z|s)) from standing, seconds."""
+    fall_height: float = 0.5
+    """A prior-alone rollout counts as a fall once the pelvis is below this height (m)."""
 
 
 @dataclass(frozen=True, kw_only=True)

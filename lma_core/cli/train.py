@@ -1,0 +1,79 @@
+"""``lma train ...``: the learning pipeline. Stage 1: ``tracker`` (PHC-style teacher) and
+``prior`` (PULSE-style VAE distilled from it); later stages add ``task`` and ``adjuster``.
+
+Every command takes a preset (``presets/train/*.toml``), ``--set key=value`` overrides, an
+output folder (default ``runs/<preset name>``) and ``--resume``; it writes the resolved config,
+``metrics.csv``, checkpoints under ``ckpt/``, ``best.*`` / ``final.*``, ``curves.png`` and
+``summary.json``, and prints the summary as JSON at the end.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from lma_core.cli.common import print_json, user_errors
+
+app = typer.Typer(help="Train the policies: tracker (teacher), prior (motion VAE).", no_args_is_help=True)
+
+_OVERRIDES = typer.Option(None, "--set", help="Override a preset value, e.g. --set ppo.lr=1e-4 (repeatable).")
+
+
+def _prepare(preset: str, cls, overrides: list[str] | None, out: Path | None, resume: bool):
+    from lma_core.config.loader import dump_resolved, load_preset, resolve_preset_path, to_dict
+    from lma_core.train import checkpoint as ck
+
+    path = resolve_preset_path(preset if preset.endswith(".toml") or Path(preset).exists() else f"train/{preset}")
+    cfg = load_preset(path, cls, overrides or [])
+    out = out or Path("runs") / path.stem
+    saved = out / "config.json"
+    if resume and saved.is_file() and json.loads(saved.read_text()) != to_dict(cfg):
+        typer.secho(f"warning: {saved} differs from the preset's resolved config; continuing with the preset",
+                    fg=typer.colors.YELLOW, err=True)
+    if not resume and ck.latest_checkpoint(out) is not None:
+        from lma_core.errors import ConfigError
+
+        raise ConfigError(out, "--out", "already holds a run; pass --resume to continue it or choose another --out")
+    dump_resolved(cfg, saved)
+    return cfg, out, ck.file_sha256(path)
+
+
+@app.command()
+def tracker(
+    preset: str = typer.Option("tracker_cpu", help="Preset name under presets/train/ or a TOML path."),
+    out: Optional[Path] = typer.Option(None, help="Run folder (default runs/<preset>)."),
+    resume: bool = typer.Option(False, "--resume", help="Continue from the run folder's newest checkpoint."),
+    overrides: Optional[list[str]] = _OVERRIDES,
+) -> None:
+    """Train the PHC-style tracking controller (teacher) with PPO."""
+    with user_errors():
+        from lma_core.train.config import TrackerConfig
+        from lma_core.train.tracker import train_tracker
+
+        cfg, out_dir, h = _prepare(preset, TrackerConfig, overrides, out, resume)
+        print(f"tracker run in {out_dir} (resume: lma train tracker --preset {preset} --out {out_dir} --resume)",
+              file=sys.stderr)
+        print_json(train_tracker(cfg, out_dir, resume=resume, preset_hash=h))
+
+
+@app.command()
+def prior(
+    tracker_ckpt: Path = typer.Option(..., "--tracker", help="Trained tracker checkpoint (.json) to distil from."),
+    preset: str = typer.Option("prior_cpu", help="Preset name under presets/train/ or a TOML path."),
+    out: Optional[Path] = typer.Option(None, help="Run folder (default runs/<preset>)."),
+    resume: bool = typer.Option(False, "--resume", help="Continue from the run folder's newest checkpoint."),
+    overrides: Optional[list[str]] = _OVERRIDES,
+) -> None:
+    """Distil the motion prior (encoder, decoder, learned prior) from a tracker (DAgger)."""
+    with user_errors():
+        from lma_core.train.config import PriorConfig
+        from lma_core.train.distill import train_prior
+
+        cfg, out_dir, h = _prepare(preset, PriorConfig, overrides, out, resume)
+        print(f"prior run in {out_dir} (resume: lma train prior --tracker {tracker_ckpt} --preset {preset} "
+              f"--out {out_dir} --resume)", file=sys.stderr)
+        print_json(train_prior(cfg, tracker_ckpt, out_dir, resume=resume, preset_hash=h))

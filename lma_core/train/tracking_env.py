@@ -1,0 +1,198 @@
+"""The imitation task as a batched torch VecEnv (PHC-style): one humanoid per world follows a
+clip of the motion library.
+
+- observation: ``[s_t (358), reference features of the next F frames (576 F)]``
+- action: 69 PD-target actions in [-1, 1] (``lma_core.sim.pd``)
+- reward: PHC's four exponential terms (``tracking.tracking_reward``)
+- termination: any body > ``termination_distance`` from the reference (a failure)
+- truncation: the clip's end (a success) or ``max_episode_s``
+- reset: reference-state initialisation at a random time of a random clip (qpos/qvel written
+  from the library's root pose and dof_pos/dof_vel)
+
+The physics is any ``lma_core.sim.backend.PhysicsBackend`` built on the flat-ground scene; the
+clips come from ``lma_core.motion.library``. Counters of finished episodes (success, MPJPE)
+are kept so the trainer can report them per update without biasing towards short episodes.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import Tensor
+
+from lma_core.sim.observations import PROPRIO_DIM, proprio_obs
+from lma_core.sim.pd import action_to_target
+from lma_core.skeleton.rotations import quat_rotate_inv
+from lma_core.train.config import TrackingEnvConfig
+from lma_core.train.tracking import (REF_FEATURES_PER_FRAME, BodyState, mpjpe_mm, reference_features, too_far,
+                                     tracking_reward)
+
+ACT_DIM = 69
+
+
+class TrackingEnv:
+    """N worlds imitating library clips; satisfies ``lma_core.train.ppo.VecEnv``."""
+
+    def __init__(self, cfg: TrackingEnvConfig, library, backend, control_dt: float, seed: int = 0,
+                 clip_ids: Tensor | None = None, random_start: bool = True):
+        self.cfg, self.lib, self.backend = cfg, library, backend
+        self.num_envs = backend.num_worlds
+        self.dt = float(control_dt)
+        self.obs_dim = PROPRIO_DIM + REF_FEATURES_PER_FRAME * cfg.future_frames
+        self.s_dim = PROPRIO_DIM
+        self.act_dim = ACT_DIM
+        self.gen = torch.Generator().manual_seed(seed)
+        self.durations = torch.as_tensor(library.durations, dtype=torch.float64)
+        self.allowed = clip_ids if clip_ids is not None else torch.arange(len(self.durations))
+        self.random_start = random_start
+        self.max_steps = max(1, round(cfg.max_episode_s / self.dt))
+        N = self.num_envs
+        self.clip = torch.zeros(N, dtype=torch.long)
+        self.t0 = torch.zeros(N, dtype=torch.float64)
+        self.steps = torch.zeros(N, dtype=torch.long)
+        self.err_sum = torch.zeros(N, dtype=torch.float64)
+        self.w = (cfg.w_pos, cfg.w_rot, cfg.w_vel, cfg.w_ang)
+        self.k = (cfg.k_pos, cfg.k_rot, cfg.k_vel, cfg.k_ang)
+        self.reset_counters()
+
+    # --- counters the trainer reads -------------------------------------------------------
+    def reset_counters(self) -> None:
+        """Zero the finished-episode counters."""
+        self.n_done = self.n_success = 0
+        self.mpjpe_total = 0.0
+        self.frames_total = 0
+
+    def counters(self) -> dict[str, float]:
+        """Success rate and MPJPE of episodes finished since the last reset_counters()."""
+        out = {}
+        if self.n_done:
+            out["success"] = self.n_success / self.n_done
+        if self.frames_total:
+            out["mpjpe_mm"] = self.mpjpe_total / self.frames_total
+        return out
+
+    # --- reference and state --------------------------------------------------------------
+    def _ref(self, clip: Tensor, t: Tensor) -> dict[str, Tensor]:
+        t = torch.minimum(t, self.durations[clip])
+        return self.lib.sample(clip, t)
+
+    def _ref_state(self, r: dict[str, Tensor]) -> BodyState:
+        return BodyState(r["body_pos"].float(), r["body_quat"].float(), r["body_linvel"].float(), r["body_angvel"].float())
+
+    def _sim_state(self) -> BodyState:
+        s = self.backend.state()
+        return BodyState(s.body_pos[:, 0].float(), s.body_quat[:, 0].float(), s.body_linvel[:, 0].float(),
+                         s.body_angvel[:, 0].float())
+
+    def _time(self) -> Tensor:
+        return self.t0 + self.steps.to(torch.float64) * self.dt
+
+    def _obs(self, cur: BodyState) -> Tensor:
+        s = proprio_obs(cur.pos, cur.quat, cur.linvel, cur.angvel)
+        feats = [reference_features(cur, self._ref_state(self._ref(self.clip, self._time() + k * self.dt)))
+                 for k in range(1, self.cfg.future_frames + 1)]
+        return torch.cat([s, *feats], -1)
+
+    def _reset_ids(self, ids: Tensor) -> None:
+        if ids.numel() == 0:
+            return
+        pick = torch.randint(len(self.allowed), (ids.numel(),), generator=self.gen)
+        clip = self.allowed[pick]
+        if self.random_start:
+            span = (self.durations[clip] - 2 * self.dt).clamp_min(0.0)
+            t0 = torch.rand(ids.numel(), generator=self.gen, dtype=torch.float64) * span
+        else:
+            t0 = torch.zeros(ids.numel(), dtype=torch.float64)
+        self.start_at(ids, clip, t0)
+
+    def start_at(self, ids: Tensor, clip: Tensor, t0: Tensor) -> None:
+        """Reference-state initialisation of worlds ``ids`` at time ``t0`` of clips ``clip``."""
+        self.clip[ids], self.t0[ids] = clip, t0.to(torch.float64)
+        self.steps[ids], self.err_sum[ids] = 0, 0.0
+        r = self._ref(clip, t0.to(torch.float64))
+        root = r["root_pos"].clone()
+        root[:, 2] += self.cfg.init_ground_margin
+        qpos = torch.cat([root, r["root_quat"], r["dof_pos"]], -1).to(torch.float64)
+        # MuJoCo's free joint takes the angular velocity in the root's local frame.
+        ang_local = quat_rotate_inv(r["root_quat"].to(torch.float64), r["root_angvel"].to(torch.float64))
+        qvel = torch.cat([r["root_linvel"].to(torch.float64), ang_local, r["dof_vel"].to(torch.float64)], -1)
+        self.backend.write_state(ids, qpos, qvel)
+
+    # --- VecEnv ---------------------------------------------------------------------------
+    def reset(self) -> Tensor:
+        """Reset every world (reference-state init) and return the observation."""
+        self._reset_ids(torch.arange(self.num_envs))
+        return self._obs(self._sim_state())
+
+    def step(self, action: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor, dict]:
+        """Apply PD targets for one control step, score against the next reference frame."""
+        target = action_to_target(action.detach().to(torch.float64).clamp(-1.0, 1.0))
+        self.backend.step(target.unsqueeze(1))
+        self.steps += 1
+        cur = self._sim_state()
+        ref = self._ref_state(self._ref(self.clip, self._time()))
+        reward, _ = tracking_reward(cur, ref, self.w, self.k)
+        unstable = self.backend.state().unstable.bool()
+        if unstable.any() or not torch.isfinite(cur.pos).all():
+            bad = ~torch.isfinite(cur.pos).reshape(self.num_envs, -1).all(-1) | unstable
+            reward = torch.where(bad, torch.zeros_like(reward), reward)
+            fail = too_far(cur.pos.nan_to_num(1e3), ref.pos, self.cfg.termination_distance) | bad
+        else:
+            fail = too_far(cur.pos, ref.pos, self.cfg.termination_distance)
+        self.err_sum += mpjpe_mm(cur.pos.nan_to_num(0.0), ref.pos).to(torch.float64)
+        clip_end = self._time() + self.dt > self.durations[self.clip] + 1e-9
+        trunc = (clip_end | (self.steps >= self.max_steps)) & ~fail
+        done = fail | trunc
+        obs = self._obs(cur)
+        info = {}
+        if done.any():
+            ids = done.nonzero().squeeze(-1)
+            info["final_obs"] = obs.clone()
+            self.n_done += int(done.sum())
+            self.n_success += int((trunc & clip_end).sum())
+            self.mpjpe_total += float(self.err_sum[ids].sum())
+            self.frames_total += int(self.steps[ids].sum())
+            self._reset_ids(ids)
+            obs = obs.clone()
+            obs[ids] = self._obs(self._sim_state())[ids]
+        return obs, reward.float(), fail, trunc, info
+
+
+@torch.no_grad()
+def evaluate_tracking(env: TrackingEnv, policy, clip_ids: Tensor) -> dict[str, float]:
+    """Follow each clip from its start with ``policy(obs) -> action`` (deterministic).
+
+    Success: the clip was followed to its end (or to ``max_episode_s``) without termination.
+    MPJPE: mean over every simulated frame of every clip (mm). Runs in batches of num_envs.
+    """
+    succ, err, frames = 0, 0.0, 0
+    N = env.num_envs
+    for start in range(0, len(clip_ids), N):
+        batch = clip_ids[start:start + N]
+        n = len(batch)
+        ids = torch.arange(N)
+        clips = torch.cat([batch, batch[:1].expand(N - n)]) if n < N else batch
+        env.start_at(ids, clips, torch.zeros(N, dtype=torch.float64))
+        obs = env._obs(env._sim_state())
+        alive = torch.ones(N, dtype=torch.bool)
+        alive[n:] = False
+        ok = torch.zeros(N, dtype=torch.bool)
+        e = torch.zeros(N, dtype=torch.float64)
+        f = torch.zeros(N, dtype=torch.long)
+        limit = torch.minimum(env.durations[clips] / env.dt, torch.tensor(float(env.max_steps))).floor().long()
+        while alive.any():
+            target = action_to_target(policy(obs).clamp(-1.0, 1.0).to(torch.float64))
+            env.backend.step(target.unsqueeze(1))
+            env.steps += 1
+            cur = env._sim_state()
+            ref = env._ref_state(env._ref(env.clip, env._time()))
+            fail = too_far(cur.pos.nan_to_num(1e3), ref.pos, env.cfg.termination_distance) | env.backend.state().unstable.bool()
+            e += torch.where(alive, mpjpe_mm(cur.pos.nan_to_num(0.0), ref.pos).to(torch.float64), 0.0)
+            f += alive.long()
+            finished = alive & (env.steps >= limit)
+            ok |= finished & ~fail
+            alive &= ~(fail | finished)
+            obs = env._obs(cur)
+        succ += int(ok[:n].sum())
+        err += float(e[:n].sum())
+        frames += int(f[:n].sum())
+    return {"success": succ / max(len(clip_ids), 1), "mpjpe_mm": err / max(frames, 1)}

@@ -1,0 +1,71 @@
+"""A tiny motion library computed analytically (FK of smooth hinge-angle curves), so tracking
+tests need neither the motion importers nor shared data. Same ``sample`` contract as
+``lma_core.motion.library``: world body poses and velocities, root pose, dof_pos / dof_vel."""
+
+from __future__ import annotations
+
+import math
+
+import torch
+
+from lma_core.sim.humanoid import rest_pelvis_height
+from lma_core.skeleton.fk import dof_to_local_quat, forward_kinematics
+from lma_core.skeleton.rotations import quat_angular_velocity, quat_normalize
+
+
+def _dofs(kind: str, t: torch.Tensor) -> torch.Tensor:
+    d = torch.zeros(*t.shape, 69, dtype=torch.float64)
+    if kind == "wave":  # both shoulders swing, elbows bend: a standing arm wave
+        for body, axis, amp in ((15, 2, 0.8), (20, 2, -0.8), (16, 1, 0.6), (21, 1, -0.6)):
+            d[..., 3 * (body - 1) + axis] = amp * torch.sin(2 * math.pi * 0.5 * t)
+    return d
+
+
+class SyntheticLibrary:
+    """Clips ``kinds`` ("stand", "wave") of ``duration`` seconds at 30 Hz, pelvis at rest height."""
+
+    def __init__(self, kinds=("wave",), duration: float = 2.0, fps: float = 30.0, table_hz: float = 240.0):
+        self.fps, self.kinds = fps, tuple(kinds)
+        self.durations = torch.full((len(kinds),), float(duration), dtype=torch.float64)
+        self.height = rest_pelvis_height(None, 0.002)
+        # Tabulate on a fine grid once; sample() interpolates linearly (quaternions: nlerp).
+        self.hz = table_hz
+        n = int(round(duration * table_hz)) + 1
+        t = torch.arange(n, dtype=torch.float64) / table_hz
+        per_clip = [self._exact(torch.full((n,), c, dtype=torch.long), t) for c in range(len(kinds))]
+        self.table = {k: torch.stack([p[k] for p in per_clip]) for k in per_clip[0]}  # [C, n, ...]
+
+    def _pose(self, clip: torch.Tensor, t: torch.Tensor):
+        dof = torch.stack([_dofs(self.kinds[int(c)], tt) for c, tt in zip(clip, t)])
+        local = torch.cat([torch.tensor([1.0, 0, 0, 0], dtype=torch.float64).expand(len(t), 1, 4),
+                           dof_to_local_quat(dof)], 1)
+        root = torch.zeros(len(t), 3, dtype=torch.float64)
+        root[:, 2] = self.height
+        pos, quat = forward_kinematics(local, root)
+        return dof, pos, quat_normalize(quat), root
+
+    def sample(self, clip_ids: torch.Tensor, times: torch.Tensor) -> dict[str, torch.Tensor]:
+        """Reference at ``times`` (s) of ``clip_ids``, interpolated from the table."""
+        n = self.table["dof_pos"].shape[1]
+        x = (times.to(torch.float64) * self.hz).clamp(0, n - 1)
+        i0 = x.floor().long().clamp(max=n - 2)
+        w = x - i0
+        out = {}
+        for k, tab in self.table.items():
+            a, b = tab[clip_ids, i0], tab[clip_ids, i0 + 1]
+            ww = w.view(-1, *([1] * (a.dim() - 1)))
+            v = a + (b - a) * ww
+            out[k] = quat_normalize(v) if "quat" in k else v
+        return out
+
+    def _exact(self, clip_ids: torch.Tensor, times: torch.Tensor) -> dict[str, torch.Tensor]:
+        """Reference at ``times`` (s) of ``clip_ids``; velocities by central differences."""
+        h = 1e-3
+        t = times.to(torch.float64)
+        dof, pos, quat, root = self._pose(clip_ids, t)
+        dof1, pos1, quat1, _ = self._pose(clip_ids, t + h)
+        dof0, pos0, quat0, _ = self._pose(clip_ids, t - h)
+        ang = quat_angular_velocity(quat0, quat1, 2 * h)
+        return {"body_pos": pos, "body_quat": quat, "body_linvel": (pos1 - pos0) / (2 * h), "body_angvel": ang,
+                "root_pos": root, "root_quat": quat[:, 0], "root_linvel": (pos1 - pos0)[:, 0] / (2 * h),
+                "root_angvel": ang[:, 0], "dof_pos": dof, "dof_vel": (dof1 - dof0) / (2 * h)}
