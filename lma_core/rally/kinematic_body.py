@@ -1,0 +1,257 @@
+"""A kinematic body for scripted players: a plausible SMPL pose that holds a given racket trajectory.
+
+Scripted players drive free-floating rackets (no simulated humanoid), so for an animation we pose
+a body around the racket after the fact, frame by frame, with no physics:
+
+- the pelvis slides to stay behind and beside the racket (a smoothed follow), at a slight crouch,
+  facing the net, with the spine twisting towards the racket side;
+- the right arm reaches the racket with two-bone IK (shoulder, elbow), the hand takes the racket's
+  orientation (the racket is rigidly attached to the hand as in the simulated humanoid);
+- the feet stay planted and step when the pelvis has moved away from them, legs by two-bone IK
+  with the knees forward, soles flat;
+- the head turns towards the ball.
+
+Where the racket is out of the arm's reach the pelvis is pulled towards it; the remaining gap (if
+any) is reported, so metadata can say honestly how well the body holds the racket.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from lma_core.sim.humanoid import _racket_frame, rest_pelvis_height
+from lma_core.skeleton.fk import forward_kinematics, rest_joint_positions
+from lma_core.skeleton.rotations import (
+    quat_about_axis, quat_conj, quat_mul, quat_normalize, quat_rotate,
+)
+from lma_core.skeleton.smpl import BODY_NAMES
+
+_J = {n: i for i, n in enumerate(BODY_NAMES)}
+
+
+@dataclass(frozen=True, kw_only=True)
+class KinematicBodyConfig:
+    """How the kinematic body of a scripted player moves (``[kinematic_body]`` in presets/rally.toml)."""
+
+    crouch: float = 0.07
+    """Pelvis lowered below the standing height (m): bent knees, an athletic stance."""
+    low_ball_crouch: float = 0.6
+    """Extra crouch per metre the racket is below ``low_ball_height`` (m/m)."""
+    low_ball_height: float = 1.0
+    """Racket height below which the body crouches further (m above the floor)."""
+    max_crouch: float = 0.25
+    """Largest total crouch (m)."""
+    racket_forward: float = 0.35
+    """Where the racket sits relative to the pelvis, along the facing direction (m)."""
+    racket_right: float = 0.45
+    """... and to the right of the pelvis (m)."""
+    follow_sigma: float = 0.12
+    """Gaussian smoothing of the pelvis path (s): the body glides rather than jitters."""
+    reach_fraction: float = 0.96
+    """The arm extends to at most this fraction of its length; beyond, the pelvis is pulled along."""
+    reach_passes: int = 3
+    """Passes of pulling the pelvis towards an out-of-reach racket."""
+    twist_gain: float = 0.6
+    """Spine twist (rad) per radian of the racket's bearing from the facing direction."""
+    max_twist: float = 0.7
+    """Largest total spine twist (rad), spread over Torso, Spine and Chest."""
+    lean: float = 0.12
+    """Forward lean of the torso (rad)."""
+    stance_width: float = 0.12
+    """Feet this much wider apart than the hips at rest (m, total)."""
+    step_threshold: float = 0.18
+    """A foot steps when its planted spot is this far from where it should be (m)."""
+    step_time: float = 0.2
+    """Duration of one step (s)."""
+    step_height: float = 0.06
+    """Highest lift of a stepping foot (m)."""
+    head_gain: float = 0.8
+    """Fraction of the ball's bearing the head turns towards (of what the spine has not turned)."""
+    max_head_turn: float = 0.9
+    """Largest head turn relative to the chest (rad)."""
+    clearance: float = 0.002
+    """Gap between the lowest geom and the floor in the rest pose (as the simulator's start pose)."""
+
+
+def _t(a) -> torch.Tensor:
+    return torch.as_tensor(np.asarray(a, dtype=np.float64))
+
+
+def quat_between(u: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
+    """Shortest rotation taking unit vectors ``u`` to ``v`` (``(..., 3)``); 180 degrees about a normal of u."""
+    d = (u * v).sum(-1, keepdim=True)
+    axis = torch.linalg.cross(u, v)
+    helper = torch.where(u[..., :1].abs() < 0.9, torch.tensor([1.0, 0.0, 0.0], dtype=u.dtype),
+                         torch.tensor([0.0, 1.0, 0.0], dtype=u.dtype))
+    flip = torch.linalg.cross(u, helper.expand_as(u))
+    opposite = d < -1 + 1e-9
+    q = torch.cat((1.0 + d, axis), -1)
+    q = torch.where(opposite, torch.cat((torch.zeros_like(d), flip), -1), q)
+    return quat_normalize(q)
+
+
+def _unit(v: torch.Tensor) -> torch.Tensor:
+    return v / v.norm(dim=-1, keepdim=True).clamp_min(1e-12)
+
+
+def two_bone_ik(p_a: torch.Tensor, q_parent: torch.Tensor, off_b: torch.Tensor, off_c: torch.Tensor,
+                target: torch.Tensor, pole: torch.Tensor, reach: float = 0.999) -> tuple[torch.Tensor, torch.Tensor]:
+    """Local rotations of joints A and B so that C reaches ``target`` (``(T, 3)`` each).
+
+    ``p_a`` is A's world position, ``q_parent`` the world rotation of A's parent, ``off_b`` /
+    ``off_c`` the rest bones A->B and B->C (in A's / B's frame), ``pole`` where B should bulge.
+    Each bone is turned by the shortest arc from its rest direction (no extra twist).
+    """
+    l1, l2 = float(off_b.norm()), float(off_c.norm())
+    to_t = target - p_a
+    dist = to_t.norm(dim=-1, keepdim=True)
+    d = dist.clamp(abs(l1 - l2) + 1e-6, reach * (l1 + l2))
+    n = _unit(to_t)
+    m = _unit(pole - (pole * n).sum(-1, keepdim=True) * n)
+    x = (l1 * l1 - l2 * l2 + d * d) / (2 * d)
+    h = (l1 * l1 - x * x).clamp_min(0.0).sqrt()
+    p_b = p_a + x * n + h * m
+    p_c = p_a + d * n
+    rest_b = quat_rotate(q_parent, _unit(off_b).expand_as(p_a))  # bone direction if A stayed at rest
+    q_a_world = quat_mul(quat_between(rest_b, _unit(p_b - p_a)), q_parent)
+    rest_c = quat_rotate(q_a_world, _unit(off_c).expand_as(p_a))
+    q_b_world = quat_mul(quat_between(rest_c, _unit(p_c - p_b)), q_a_world)
+    return quat_mul(quat_conj(q_parent), q_a_world), quat_mul(quat_conj(q_a_world), q_b_world)
+
+
+def _smooth(x: np.ndarray, sigma_frames: float) -> np.ndarray:
+    """Gaussian smoothing along time with edge padding (offline: the whole rally is known)."""
+    if sigma_frames <= 0 or x.shape[0] < 2:
+        return x.copy()
+    r = int(np.ceil(3 * sigma_frames))
+    k = np.exp(-0.5 * (np.arange(-r, r + 1) / sigma_frames) ** 2)
+    k /= k.sum()
+    pad = np.concatenate((np.repeat(x[:1], r, 0), x, np.repeat(x[-1:], r, 0)))
+    return np.stack([np.convolve(pad[:, i], k, mode="valid") for i in range(x.shape[1])], axis=1)
+
+
+def _plant_feet(nominal: np.ndarray, cfg: KinematicBodyConfig, fps: float) -> tuple[np.ndarray, np.ndarray]:
+    """Planted foot positions (T, 2, 2) and lifts (T, 2): one foot steps at a time, then stays put."""
+    t_count = nominal.shape[0]
+    step_frames = max(1, int(round(cfg.step_time * fps)))
+    feet = np.zeros((t_count, 2, 2))
+    lift = np.zeros((t_count, 2))
+    planted = nominal[0].copy()
+    step = [None, None]  # (start frame, from, to)
+    for f in range(t_count):
+        for s in (0, 1):
+            if step[s] is None and step[1 - s] is None and np.linalg.norm(nominal[f, s] - planted[s]) > cfg.step_threshold:
+                ahead = nominal[min(f + step_frames, t_count - 1), s]
+                step[s] = (f, planted[s].copy(), ahead)
+            if step[s] is not None:
+                f0, a, b = step[s]
+                u = min((f - f0) / step_frames, 1.0)
+                w = u * u * (3 - 2 * u)
+                feet[f, s] = a + w * (b - a)
+                lift[f, s] = cfg.step_height * 4 * u * (1 - u)
+                if u >= 1.0:
+                    planted[s] = b
+                    step[s] = None
+            else:
+                feet[f, s] = planted[s]
+    return feet, lift
+
+
+def pose_body(racket_pos: np.ndarray, racket_quat: np.ndarray, ball_pos: np.ndarray, offsets: np.ndarray,
+              facing: float, head_distance: float, fps: float, net_distance: float,
+              cfg: KinematicBodyConfig = KinematicBodyConfig()) -> dict[str, np.ndarray]:
+    """Root positions ``(T, 3)``, local rotations ``(T, 24, 4)``, world poses and the racket gap ``(T,)``.
+
+    ``facing`` is +1 for the player at x < 0 (facing +x) and -1 for the other; ``offsets`` (24, 3)
+    are the player's bones; ``head_distance`` is the wrist-to-face distance of the racket; the
+    pelvis never comes closer than ``net_distance`` to the net plane (table end, court).
+    """
+    T = racket_pos.shape[0]
+    off = _t(offsets)
+    rest = rest_joint_positions(offsets)
+    yaw = 0.0 if facing > 0 else np.pi
+    q_yaw = quat_about_axis(torch.full((T,), yaw, dtype=torch.float64), 2)
+    fwd = np.array([np.cos(yaw), np.sin(yaw), 0.0])
+    left = np.array([-np.sin(yaw), np.cos(yaw), 0.0])
+    rp, rq = _t(racket_pos), quat_normalize(_t(racket_quat))
+
+    # hand pose implied by the racket (the racket is fixed in the R_Hand frame, as in the simulator)
+    u, rquat = _racket_frame(offsets[_J["R_Hand"]])
+    q_hand = quat_mul(rq, quat_conj(_t(rquat)).expand(T, 4))
+    wrist_target = rp - head_distance * quat_rotate(q_hand, _t(u).expand(T, 3))
+
+    standing = rest_pelvis_height(offsets, cfg.clearance)
+    crouch = np.clip(cfg.crouch + cfg.low_ball_crouch * np.maximum(cfg.low_ball_height - racket_pos[:, 2], 0.0),
+                     0.0, cfg.max_crouch)
+    root = racket_pos - cfg.racket_forward * fwd + cfg.racket_right * left
+    root[:, 2] = standing - crouch
+    root = _smooth(root, cfg.follow_sigma * fps)
+
+    root[:, 0] = facing * np.minimum(facing * root[:, 0], -net_distance)
+
+    local = torch.zeros(T, 24, 4, dtype=torch.float64)
+    local[..., 0] = 1.0
+    local[:, 0] = quat_mul(q_yaw, quat_about_axis(torch.full((T,), cfg.lean / 3, dtype=torch.float64), 1))
+    arm = (_J["R_Shoulder"], _J["R_Elbow"], _J["R_Wrist"])
+    reach = cfg.reach_fraction * float(off[arm[1]].norm() + off[arm[2]].norm())
+    nominal_bearing = np.arctan2(-cfg.racket_right, cfg.racket_forward)
+    lowest = standing - cfg.max_crouch
+    for _ in range(max(cfg.reach_passes, 1)):
+        rel = wrist_target.numpy()[:, :2] - root[:, :2]
+        bearing = np.arctan2(rel @ left[:2], rel @ fwd[:2]) - nominal_bearing
+        twist = np.clip(cfg.twist_gain * bearing, -cfg.max_twist, cfg.max_twist)
+        for name in ("Torso", "Spine", "Chest"):
+            local[:, _J[name]] = quat_mul(quat_about_axis(_t(twist / 3), 2), quat_about_axis(torch.full((T,), cfg.lean / 3, dtype=torch.float64), 1))
+        pos, glob = forward_kinematics(local, _t(root), off)
+        to_t = (wrist_target - pos[:, arm[0]]).numpy()
+        dist = np.linalg.norm(to_t, axis=1, keepdims=True)
+        shift = np.maximum(dist - reach, 0.0) * to_t / np.maximum(dist, 1e-9)
+        if shift.any():  # pull the pelvis along (never up: the feet must stay on the floor)
+            shift[:, 2] = np.minimum(shift[:, 2], 0.0)
+            root = root + _smooth(shift, cfg.follow_sigma * fps / 2) + shift * 0.5
+            root[:, 2] = np.maximum(root[:, 2], lowest)
+            root[:, 0] = facing * np.minimum(facing * root[:, 0], -net_distance)
+    pos, glob = forward_kinematics(local, _t(root), off)
+
+    # right arm: IK to the wrist target, then the hand takes the racket's orientation
+    pole_arm = _t((-0.3 * fwd - 0.6 * left + np.array([0.0, 0.0, -1.0]))).expand(T, 3)
+    la, lb = two_bone_ik(pos[:, arm[0]], glob[:, _J["R_Thorax"]], off[arm[1]], off[arm[2]], wrist_target, pole_arm)
+    local[:, arm[0]], local[:, arm[1]] = la, lb
+    pos, glob = forward_kinematics(local, _t(root), off)
+    local[:, arm[2]] = quat_mul(quat_conj(glob[:, arm[1]]), q_hand)
+    # left arm relaxed: forearm bent forward for balance
+    local[:, _J["L_Shoulder"]] = quat_about_axis(torch.full((T,), -1.1, dtype=torch.float64), 0)
+    local[:, _J["L_Elbow"]] = quat_about_axis(torch.full((T,), -1.2, dtype=torch.float64), 2)
+
+    # legs: planted feet, knees forward, soles flat
+    ankle_z = standing + rest[_J["L_Ankle"], 2], standing + rest[_J["R_Ankle"], 2]
+    feet_nominal = np.zeros((T, 2, 2))
+    for s, name in enumerate(("L_Ankle", "R_Ankle")):
+        lateral = rest[_J[name], 1] + np.sign(rest[_J[name], 1]) * cfg.stance_width / 2
+        feet_nominal[:, s] = root[:, :2] + rest[_J[name], 0] * fwd[:2] + lateral * left[:2]
+    feet, lift = _plant_feet(feet_nominal, cfg, fps)
+    pole_leg = _t(fwd).expand(T, 3)
+    for s, (hip, knee, ankle) in enumerate((("L_Hip", "L_Knee", "L_Ankle"), ("R_Hip", "R_Knee", "R_Ankle"))):
+        target = _t(np.concatenate((feet[:, s], (ankle_z[s] + lift[:, s])[:, None]), axis=1))
+        la, lb = two_bone_ik(pos[:, _J[hip]], glob[:, 0], off[_J[knee]], off[_J[ankle]], target, pole_leg)
+        local[:, _J[hip]], local[:, _J[knee]] = la, lb
+    pos, glob = forward_kinematics(local, _t(root), off)
+    for ankle in ("L_Ankle", "R_Ankle"):
+        local[:, _J[ankle]] = quat_mul(quat_conj(glob[:, _J[ankle] - 1]), q_yaw)
+
+    # head towards the ball, relative to the chest
+    pos, glob = forward_kinematics(local, _t(root), off)
+    to_ball = ball_pos[:, :2] - pos[:, _J["Head"], :2].numpy()
+    ball_bearing = np.arctan2(to_ball @ left[:2], to_ball @ fwd[:2])
+    head_turn = np.clip(cfg.head_gain * (ball_bearing - twist), -cfg.max_head_turn, cfg.max_head_turn)
+    local[:, _J["Neck"]] = quat_about_axis(_t(head_turn / 2), 2)
+    local[:, _J["Head"]] = quat_about_axis(_t(head_turn / 2), 2)
+
+    pos, glob = forward_kinematics(local, _t(root), off)
+    hand_face = pos[:, _J["R_Hand"]] + quat_rotate(glob[:, _J["R_Hand"]], _t(head_distance * u - offsets[_J["R_Hand"]]).expand(T, 3))
+    gap = (hand_face - rp).norm(dim=-1)
+    return {"root_pos": root, "local_quat": local.numpy(), "body_pos": pos.numpy(), "body_quat": glob.numpy(),
+            "racket_gap": gap.numpy()}

@@ -1,0 +1,86 @@
+"""The kinematic body of scripted players: IK reaches, the hand holds the racket, feet stay planted."""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from lma_core.rally.kinematic_body import KinematicBodyConfig, pose_body, quat_between, two_bone_ik
+from lma_core.sim.humanoid import body_geom_shapes
+from lma_core.skeleton.smpl import BODY_NAMES, NEUTRAL_OFFSETS_ZUP_BODY
+from tests.rally.synthetic import fk_np, quat_to_matrix_np
+
+J = {n: i for i, n in enumerate(BODY_NAMES)}
+
+
+def test_quat_between_maps_u_onto_v():
+    rng = np.random.default_rng(0)
+    u = rng.normal(size=(20, 3))
+    v = rng.normal(size=(20, 3))
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    v /= np.linalg.norm(v, axis=1, keepdims=True)
+    v[0] = -u[0]  # the antiparallel case
+    q = quat_between(torch.from_numpy(u), torch.from_numpy(v)).numpy()
+    for k in range(20):
+        np.testing.assert_allclose(quat_to_matrix_np(q[k]) @ u[k], v[k], atol=1e-9)
+
+
+def test_two_bone_ik_reaches_targets_checked_by_independent_fk():
+    rng = np.random.default_rng(1)
+    off = NEUTRAL_OFFSETS_ZUP_BODY
+    sh, el, wr = J["R_Shoulder"], J["R_Elbow"], J["R_Wrist"]
+    n = 16
+    p_a = np.zeros((n, 3))
+    q_parent = np.tile([1.0, 0, 0, 0], (n, 1))
+    length = np.linalg.norm(off[el]) + np.linalg.norm(off[wr])
+    d = rng.normal(size=(n, 3))
+    target = d / np.linalg.norm(d, axis=1, keepdims=True) * rng.uniform(0.3, 0.95, (n, 1)) * length
+    pole = np.tile([0.0, 0.0, -1.0], (n, 1))
+    la, lb = two_bone_ik(*(torch.from_numpy(x) for x in (p_a, q_parent, off[el], off[wr], target, pole)))
+    for k in range(n):
+        ra, rb = quat_to_matrix_np(la[k].numpy()), quat_to_matrix_np(lb[k].numpy())
+        elbow = ra @ off[el]
+        wrist = elbow + ra @ rb @ off[wr]
+        np.testing.assert_allclose(wrist, target[k], atol=1e-9)
+        # the elbow bulges towards the pole side of the shoulder-target line
+        n_hat = target[k] / np.linalg.norm(target[k])
+        assert (elbow - (elbow @ n_hat) * n_hat) @ pole[k] > 0
+
+
+def _racket_path(T, facing=1.0):
+    t = np.arange(T) / 30.0
+    x = facing * (-1.75 + 0.15 * np.sin(2 * t))
+    pos = np.stack([x, 0.4 * np.sin(1.3 * t), 1.0 + 0.15 * np.sin(3 * t)], 1)
+    q = np.array([np.cos(np.pi / 4), 0, np.sin(np.pi / 4), 0]) if facing > 0 else np.array([0.0, -np.sin(np.pi / 4), 0, np.cos(np.pi / 4)])
+    return pos, np.tile(q, (T, 1)), np.stack([np.sin(t), 0 * t, 1 + 0 * t], 1)
+
+
+def test_body_holds_the_racket_and_keeps_feet_on_the_floor():
+    T, off = 150, NEUTRAL_OFFSETS_ZUP_BODY
+    cfg = KinematicBodyConfig()
+    for facing in (1.0, -1.0):
+        rp, rq, ball = _racket_path(T, facing)
+        out = pose_body(rp, rq, ball, off, facing, 0.12, 30.0, net_distance=1.57, cfg=cfg)
+        assert out["racket_gap"].max() < 1e-3
+        # world poses agree with an independent FK of the returned local pose
+        for f in (0, 77):
+            pos, _ = fk_np(out["root_pos"][f], out["local_quat"][f], off)
+            np.testing.assert_allclose(pos, out["body_pos"][f], atol=1e-9)
+        assert (facing * out["root_pos"][:, 0] <= -1.57 + 1e-9).all()
+        # lowest point of each foot's geoms: on the floor while planted, never below it
+        shapes = body_geom_shapes(off)
+        lows = []
+        for name in ("L_Ankle", "R_Ankle"):
+            _, centre, half = shapes[name]
+            corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * half + centre
+            r = np.array([quat_to_matrix_np(q) for q in out["body_quat"][:, J[name]]])
+            z = out["body_pos"][:, J[name], 2:3] + np.einsum("tij,kj->tki", r, corners)[..., 2]
+            lows.append(z.min(1))
+        lows = np.array(lows)
+        assert lows.min() > -1e-6
+        # planted soles sit at their rest height (the boxes differ by ~2 mm left/right); most frames
+        assert (np.abs(lows - cfg.clearance) < 2.5e-3).mean() > 0.6
+        # a planted foot does not slide: horizontal speed is zero on most frames
+        ankle = out["body_pos"][:, [J["L_Ankle"], J["R_Ankle"]], :2]
+        still = np.linalg.norm(np.diff(ankle, axis=0), axis=-1) < 1e-9
+        assert still.mean() > 0.5
