@@ -28,9 +28,9 @@ _K = len(CONTACT_KINDS)
 
 
 class MujocoBackend:
-    """``PhysicsBackend`` over ``num_worlds`` MjData of one scene, on ``num_threads`` threads."""
+    """``PhysicsBackend`` over ``num_worlds`` MjData of one scene, on ``threads`` threads (default: torch.get_num_threads())."""
 
-    def __init__(self, scene: Scene, num_worlds: int, num_threads: int | None = None):
+    def __init__(self, scene: Scene, num_worlds: int, threads: int | None = None):
         if num_worlds < 1:
             raise SimulationError(f"num_worlds must be >= 1, found {num_worlds}")
         self.scene = scene
@@ -39,7 +39,7 @@ class MujocoBackend:
         self.num_worlds = N = num_worlds
         self.num_players = P = ix.num_players
         self.device = torch.device("cpu")
-        threads = max(1, min(num_threads or (torch.get_num_threads() or 1), N))
+        threads = max(1, min(threads or (torch.get_num_threads() or 1), N))
         self._models = [self.model] + [copy.deepcopy(self.model) for _ in range(threads - 1)]
         self._chunks = [range(t * N // threads, (t + 1) * N // threads) for t in range(threads)]
         self._pool = ThreadPoolExecutor(threads, thread_name_prefix="mjstep") if threads > 1 else None
@@ -77,6 +77,8 @@ class MujocoBackend:
             "time": np.zeros(N, f8), "unstable": np.zeros(N, bool),
         }
         self._warned = np.zeros(N, bool)
+        self.trace: list[np.ndarray] | None = None
+        """Set to a list to record world 0's ball position after every physics step (diagnostics)."""
         self._state = WorldState(
             qpos=torch.from_numpy(self._qpos), qvel=torch.from_numpy(self._qvel),
             **{k: torch.from_numpy(v) for k, v in self._b.items()},
@@ -181,6 +183,7 @@ class MujocoBackend:
         m = self._models[t]
         dt, nsub, ball = self._dt, self.index.n_substeps, self._has_ball
         vel6 = np.zeros(6)
+        trace = self.trace if ball else None
         for w in self._chunks[t]:
             if self._b["unstable"][w]:
                 continue
@@ -191,11 +194,15 @@ class MujocoBackend:
                 if k == 1:
                     mujoco.mj_step(m, d)
                     self._contacts(w, d, s)
+                    if trace is not None and w == 0:
+                        trace.append(d.qpos[self._bq:self._bq + 3].copy())
                 else:
                     m.opt.timestep = dt / k
                     for _ in range(k):
                         mujoco.mj_step(m, d)
                         self._contacts(w, d, s)
+                        if trace is not None and w == 0:
+                            trace.append(d.qpos[self._bq:self._bq + 3].copy())
                     m.opt.timestep = dt
             self._gather(w)
 
