@@ -56,32 +56,21 @@ class Court:
 
 
 def court_from_preset(preset: "SportPreset") -> Court:
-    """The :class:`Court` of a sport preset (the one place that reads the preset's geometry)."""
-    g = _get(preset, "geometry")
-    ball = _get(preset, "ball")
-    sim = _get(preset, "sim", None)
-    drag = float(_get(ball, "drag", 0.0) or 0.0)
+    """The :class:`Court` of a sport preset (the one place that reads the preset's geometry).
+
+    Drag is taken from ``preset.scene.ball.drag`` when the ball config has such a field (the
+    scene decides whether the simulated ball feels air); otherwise the flight is drag-free.
+    """
+    sc, ph = preset.scene, preset.physics
     return Court(
-        half_length=float(_get(g, "length")) / 2.0,
-        half_width=float(_get(g, "width")) / 2.0,
-        surface_z=float(_get(g, "surface_height", 0.0)),
-        net_top=float(_get(g, "surface_height", 0.0)) + float(_get(g, "net_height")),
-        ball_radius=float(_get(ball, "radius")),
-        gravity=float(_get(sim, "gravity", 9.81)) if sim is not None else 9.81,
-        drag=drag,
-        restitution=float(_get(ball, "surface_restitution", 0.8)),
-        control_dt=float(_get(sim, "control_dt", 1.0 / 30.0)) if sim is not None else 1.0 / 30.0,
+        half_length=sc.length / 2.0,
+        half_width=sc.width / 2.0,
+        surface_z=sc.surface_height,
+        net_top=sc.surface_height + sc.net_height,
+        ball_radius=sc.ball.radius,
+        drag=float(getattr(sc.ball, "drag", 0.0)),
+        control_dt=ph.control_dt,
     )
-
-
-def _get(obj: Any, name: str, *default: Any) -> Any:
-    if hasattr(obj, name):
-        return getattr(obj, name)
-    if default:
-        return default[0]
-    from lma_core.errors import ConfigError
-
-    raise ConfigError(type(obj).__name__, name, "missing: the sport preset must define it")
 
 
 def side_sign(player: Tensor | int) -> Tensor | int:

@@ -12,6 +12,7 @@ from typing import Literal
 
 from lma_core.config.loader import load_preset
 from lma_core.sim.config import HumanoidConfig, PhysicsConfig, SceneConfig
+from lma_core.sim.env_config import EpisodeConfig, LaunchConfig, RewardConfig
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -26,6 +27,12 @@ class SportPreset:
     """PD gains, action scales and contact settings of the humanoids."""
     physics: PhysicsConfig = field(default_factory=PhysicsConfig)
     """Timestep, substeps, integrator and solver."""
+    episode: EpisodeConfig = field(default_factory=EpisodeConfig)
+    """Rules of a point, time limits and the targets p_self*, p_ball* (env_config.py)."""
+    launch: LaunchConfig = field(default_factory=LaunchConfig)
+    """The ball machine (env_config.py)."""
+    reward: RewardConfig = field(default_factory=RewardConfig)
+    """Task reward r_g (Eq. 5 / Eq. 6), match and style weights (env_config.py)."""
 
 
 def load_sport(name_or_path: str | Path, overrides: list[str] | None = None) -> SportPreset:
