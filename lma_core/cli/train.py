@@ -77,3 +77,43 @@ def prior(
         print(f"prior run in {out_dir} (resume: lma train prior --tracker {tracker_ckpt} --preset {preset} "
               f"--out {out_dir} --resume)", file=sys.stderr)
         print_json(train_prior(cfg, tracker_ckpt, out_dir, resume=resume, preset_hash=h))
+
+
+@app.command()
+def task(
+    sport: Optional[str] = typer.Option(None, help="table_tennis or tennis (picks task_<sport>_cpu without --preset)."),
+    preset: Optional[str] = typer.Option(None, help="Preset name under presets/train/ or a TOML path."),
+    prior_ckpt: Optional[Path] = typer.Option(None, "--prior", help="Motion-prior checkpoint (default: the preset's)."),
+    random_prior: Optional[str] = typer.Option(None, "--random-prior",
+                                               help="Develop without a trained prior: random weights shaped like this prior preset (e.g. prior_cpu)."),
+    out: Optional[Path] = typer.Option(None, help="Run folder (default runs/<preset>)."),
+    resume: bool = typer.Option(False, "--resume", help="Continue from the run folder's newest checkpoint."),
+    overrides: Optional[list[str]] = _OVERRIDES,
+) -> None:
+    """Train the task policy pi_h (stage 2) with the motion prior frozen."""
+    with user_errors():
+        from lma_core.train.task import TaskConfig, prepare_prior, resolve_task_preset, train_task
+
+        name = resolve_task_preset(sport, preset)
+        cfg, out_dir, h = _prepare(name, TaskConfig, overrides, out, resume)
+        prior_path = prepare_prior(cfg, sport, prior_ckpt, random_prior, out_dir)
+        print(f"task run in {out_dir} on prior {prior_path} (resume: add --resume to the same command)", file=sys.stderr)
+        print_json(train_task(cfg, out_dir, resume=resume, preset_hash=h, prior_path=prior_path))
+
+
+@app.command("task-eval")
+def task_eval(
+    checkpoint: Path = typer.Option(..., "--checkpoint", help="Task-policy checkpoint (.json), e.g. runs/<run>/best.json."),
+    episodes: int = typer.Option(64, help="Episodes per evaluation (random targets, then per fixed target)."),
+    envs: int = typer.Option(16, help="Parallel worlds."),
+    max_s: float = typer.Option(120.0, help="Simulated seconds after which an evaluation stops."),
+    corners: bool = typer.Option(True, help="Also aim at the four corners of the target box."),
+    seed: int = typer.Option(0, help="Seed of the ball machine."),
+    out: Optional[Path] = typer.Option(None, help="Output folder (default <checkpoint folder>/eval)."),
+    threads: int = typer.Option(2, help="Physics threads."),
+) -> None:
+    """Evaluate a task policy: hit, return and fall rates, landing error, J; per fixed target; PNGs."""
+    with user_errors():
+        from lma_core.train.task_eval import evaluate_checkpoint
+
+        print_json(evaluate_checkpoint(checkpoint, episodes, envs, max_s, seed, corners, out, threads))

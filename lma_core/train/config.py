@@ -104,6 +104,10 @@ class TrackingEnvConfig:
     """Parallel simulated humanoids."""
     future_frames: int = 1
     """Reference frames ahead given to the policy (PHC+ uses 1)."""
+    action_mode: Literal["absolute", "reference_residual"] = "absolute"
+    """PD target = scale * a ("absolute", PHC) or the next reference dof_pos + scale * a
+    ("reference_residual": a zero policy already follows the clip kinematically, so a small CPU
+    run only has to learn balance; the prior is still distilled to absolute actions)."""
     w_pos: float = 0.5
     """Reward weight of body positions."""
     k_pos: float = 100.0

@@ -59,7 +59,7 @@ class PriorTrainer:
 
     kind = "prior"
 
-    def __init__(self, cfg: PriorConfig, tracker_path: str | Path, preset_hash: str = ""):
+    def __init__(self, cfg: PriorConfig, tracker_path: str | Path, preset_hash: str = "", library=None, holdout=None):
         self.cfg, self.preset_hash = cfg, preset_hash
         torch.manual_seed(cfg.run.seed)
         torch.set_num_threads(cfg.run.torch_threads)
@@ -69,8 +69,11 @@ class PriorTrainer:
         tf = self.teacher_meta["arch"].get("future_frames", 1)
         if tf != cfg.env.future_frames:
             raise InputFileError(tracker_path, f"tracker sees {tf} future frames, the prior preset {cfg.env.future_frames}")
-        self.library = load_library(cfg.env.motion_lib)
-        self.holdout = load_library(cfg.env.holdout_lib) if cfg.env.holdout_lib else None
+        self.library = library if library is not None else load_library(cfg.env.motion_lib)
+        self.holdout = holdout if holdout is not None else (load_library(cfg.env.holdout_lib) if cfg.env.holdout_lib else None)
+        if cfg.env.action_mode != "absolute":
+            raise InputFileError("prior preset", "env.action_mode must be 'absolute': the prior outputs absolute actions")
+        self.teacher_mode = self.teacher_meta["arch"].get("action_mode", "absolute")
         self.env = make_env(cfg.env, cfg.env.num_envs, self.library, cfg.run.seed)
         if self.env.obs_dim != self.teacher_meta["arch"]["obs_dim"]:
             raise InputFileError(tracker_path, "tracker observation size differs from this environment's")
@@ -91,7 +94,7 @@ class PriorTrainer:
         self.start = torch.ones(self.env.num_envs, dtype=torch.bool)
         self._eval_envs: dict[str, TrackingEnv] = {}
         self._teacher_eval: dict[str, float] | None = None
-        self.hashes = data_hashes(cfg.env)
+        self.hashes = data_hashes(cfg.env) if library is None else {"motion_lib": "in-memory"}
 
     def _split(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         return obs[..., :PROPRIO_DIM], obs[..., PROPRIO_DIM:]
@@ -109,7 +112,7 @@ class PriorTrainer:
         with torch.no_grad():
             for t in range(T):
                 obs_b[t], start_b[t] = self.obs, self.start
-                a_teacher = self.teacher(self.obs)
+                a_teacher = env.to_absolute(self.teacher(self.obs), self.teacher_mode).float()
                 act_b[t] = a_teacher
                 if student_drives:
                     s, ref = self._split(self.obs)
@@ -168,7 +171,8 @@ class PriorTrainer:
             res = evaluate_tracking(env, student, torch.arange(n))
             out.update({f"eval/{name}_{k}": v for k, v in res.items()})
             if teacher_first:
-                res_t = evaluate_tracking(env, self.teacher, torch.arange(n))
+                teacher = lambda obs, e=env: e.to_absolute(self.teacher(obs), self.teacher_mode).float()  # noqa: E731
+                res_t = evaluate_tracking(env, teacher, torch.arange(n))
                 self._teacher_eval.update({f"eval/teacher_{name}_{k}": v for k, v in res_t.items()})
         out.update(self._teacher_eval)
         s, ref = self._split(self.obs)
@@ -211,9 +215,9 @@ class PriorTrainer:
 
 
 def train_prior(cfg: PriorConfig, tracker_path: str | Path, out_dir: str | Path, resume: bool = False,
-                preset_hash: str = "") -> dict[str, Any]:
+                preset_hash: str = "", library=None, holdout=None) -> dict[str, Any]:
     """Distil (or resume distilling) the prior into ``out_dir``; returns the run summary."""
-    trainer = PriorTrainer(cfg, tracker_path, preset_hash)
+    trainer = PriorTrainer(cfg, tracker_path, preset_hash, library, holdout)
     return runner.run(trainer, cfg.run, out_dir, resume=resume,
                       progress_keys=("losses/action", "losses/kl", "charts/success", "charts/mpjpe_mm"),
                       best_key="eval/train_success_score",

@@ -64,12 +64,12 @@ class TrackerTrainer:
 
     kind = "tracker"
 
-    def __init__(self, cfg: TrackerConfig, preset_hash: str = ""):
+    def __init__(self, cfg: TrackerConfig, preset_hash: str = "", library=None, holdout=None):
         self.cfg = cfg
         torch.manual_seed(cfg.run.seed)
         torch.set_num_threads(cfg.run.torch_threads)
-        self.library = load_library(cfg.env.motion_lib)
-        self.holdout = load_library(cfg.env.holdout_lib) if cfg.env.holdout_lib else None
+        self.library = library if library is not None else load_library(cfg.env.motion_lib)
+        self.holdout = holdout if holdout is not None else (load_library(cfg.env.holdout_lib) if cfg.env.holdout_lib else None)
         self.env = make_env(cfg.env, cfg.env.num_envs, self.library, cfg.run.seed)
         actor, critic = build_tracker(self.env.obs_dim, self.env.act_dim, cfg.net.actor_hidden,
                                       cfg.net.critic_hidden, cfg.net.activation)
@@ -77,7 +77,7 @@ class TrackerTrainer:
         self.obs = self.env.reset()
         self._eval_envs: dict[str, TrackingEnv] = {}
         self.preset_hash = preset_hash
-        self.hashes = data_hashes(cfg.env)
+        self.hashes = data_hashes(cfg.env) if library is None else {"motion_lib": "in-memory"}
 
     @property
     def env_steps(self) -> int:
@@ -124,7 +124,8 @@ class TrackerTrainer:
         return {"obs_dim": self.env.obs_dim, "act_dim": self.env.act_dim, "s_dim": self.env.s_dim,
                 "actor_hidden": list(self.cfg.net.actor_hidden), "critic_hidden": list(self.cfg.net.critic_hidden),
                 "activation": self.cfg.net.activation, "obs_clip": self.cfg.ppo.obs_clip,
-                "future_frames": self.cfg.env.future_frames, "control_dt": self.env.dt}
+                "future_frames": self.cfg.env.future_frames, "control_dt": self.env.dt,
+                "action_mode": self.cfg.env.action_mode}
 
     def meta(self) -> dict[str, Any]:
         """JSON part of a checkpoint."""
@@ -157,9 +158,11 @@ class TrackerTrainer:
         self.obs = self.env.reset()
 
 
-def train_tracker(cfg: TrackerConfig, out_dir: str | Path, resume: bool = False, preset_hash: str = "") -> dict[str, Any]:
-    """Train (or resume) a tracker into ``out_dir``; returns the run summary."""
-    trainer = TrackerTrainer(cfg, preset_hash)
+def train_tracker(cfg: TrackerConfig, out_dir: str | Path, resume: bool = False, preset_hash: str = "",
+                  library=None, holdout=None) -> dict[str, Any]:
+    """Train (or resume) a tracker into ``out_dir``; returns the run summary (libraries may be
+    passed in memory, e.g. by tests; otherwise they are read from the config's paths)."""
+    trainer = TrackerTrainer(cfg, preset_hash, library, holdout)
     return runner.run(trainer, cfg.run, out_dir, resume=resume,
                       progress_keys=("charts/reward", "charts/success", "charts/mpjpe_mm", "charts/episode_length"),
                       best_key="eval/train_success_score",

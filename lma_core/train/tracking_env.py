@@ -20,7 +20,7 @@ import torch
 from torch import Tensor
 
 from lma_core.sim.observations import PROPRIO_DIM, proprio_obs
-from lma_core.sim.pd import action_to_target
+from lma_core.sim.pd import action_scale_vector, action_to_target
 from lma_core.skeleton.rotations import quat_rotate_inv
 from lma_core.train.config import TrackingEnvConfig
 from lma_core.train.tracking import (REF_FEATURES_PER_FRAME, BodyState, mpjpe_mm, reference_features, too_far,
@@ -50,6 +50,7 @@ class TrackingEnv:
         self.t0 = torch.zeros(N, dtype=torch.float64)
         self.steps = torch.zeros(N, dtype=torch.long)
         self.err_sum = torch.zeros(N, dtype=torch.float64)
+        self.scale = torch.as_tensor(action_scale_vector(), dtype=torch.float64)
         self.w = (cfg.w_pos, cfg.w_rot, cfg.w_vel, cfg.w_ang)
         self.k = (cfg.k_pos, cfg.k_rot, cfg.k_vel, cfg.k_ang)
         self.reset_counters()
@@ -123,10 +124,27 @@ class TrackingEnv:
         self._reset_ids(torch.arange(self.num_envs))
         return self._obs(self._sim_state())
 
+    def next_reference_dof(self) -> Tensor:
+        """dof_pos of the reference frame the next step aims at ``[N, 69]``."""
+        return self._ref(self.clip, self._time() + self.dt)["dof_pos"].to(torch.float64)
+
+    def to_absolute(self, action: Tensor, mode: str | None = None) -> Tensor:
+        """The absolute action (PD target / scale) equivalent to ``action`` given in ``mode``."""
+        a = action.to(torch.float64).clamp(-1.0, 1.0)
+        if (mode or self.cfg.action_mode) == "reference_residual":
+            a = a + self.next_reference_dof() / self.scale
+        return a
+
+    def targets(self, action: Tensor) -> Tensor:
+        """PD targets ``[N, 69]`` for an action in this env's action mode."""
+        target = action_to_target(action.detach().to(torch.float64).clamp(-1.0, 1.0))
+        if self.cfg.action_mode == "reference_residual":
+            target = target + self.next_reference_dof()
+        return target
+
     def step(self, action: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor, dict]:
         """Apply PD targets for one control step, score against the next reference frame."""
-        target = action_to_target(action.detach().to(torch.float64).clamp(-1.0, 1.0))
-        self.backend.step(target.unsqueeze(1))
+        self.backend.step(self.targets(action).unsqueeze(1))
         self.steps += 1
         cur = self._sim_state()
         ref = self._ref_state(self._ref(self.clip, self._time()))
@@ -180,8 +198,7 @@ def evaluate_tracking(env: TrackingEnv, policy, clip_ids: Tensor) -> dict[str, f
         f = torch.zeros(N, dtype=torch.long)
         limit = torch.minimum(env.durations[clips] / env.dt, torch.tensor(float(env.max_steps))).floor().long()
         while alive.any():
-            target = action_to_target(policy(obs).clamp(-1.0, 1.0).to(torch.float64))
-            env.backend.step(target.unsqueeze(1))
+            env.backend.step(env.targets(policy(obs)).unsqueeze(1))
             env.steps += 1
             cur = env._sim_state()
             ref = env._ref_state(env._ref(env.clip, env._time()))

@@ -1,0 +1,261 @@
+"""Metrics of the task stage: hit rate, successful-return rate, landing error to p_ball*, fall rate
+and cumulative reward J, over training rollouts and in evaluations (random targets, as trained,
+and fixed targets such as the four corners of the opponent's half), plus their plots.
+
+A *ball* is one launch of the ball machine toward the agent. It counts once it is resolved:
+the episode ends by a fault or a fall (not returned unless it already landed in), or the machine
+relaunches after the agent's shot. A relaunch without a hit means the machine's own launch failed
+(net, out): that ball is no test of the agent and is left out. So are balls cut by the time limit
+before the agent touched them and anything in a world whose physics went unstable.
+
+- hit rate: balls the racket touched / balls; return rate: balls that landed legally in the
+  opponent's half / balls (SMPLOlympics' success).
+- landing error: horizontal distance of the landing to p_ball* over returned balls
+  (``landing_error_any``: first landing after the hit, wherever it was).
+- fall rate: episodes that ended with a fall / episodes. J: mean sum of r_g per episode
+  (``J_total``: of the reward the learner got, r_g or the AMP mix).
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Callable
+
+import torch
+from torch import Tensor
+
+from lma_core.sim.events import REASON
+
+Policy = Callable[[Tensor, Tensor], Tensor]
+"""(s_t [N, 358], s_g [N, 15]) -> action [N, 69]."""
+
+
+class TaskStats:
+    """Running counts of resolved balls and ended episodes of player 0 in N task-mode worlds."""
+
+    def __init__(self, num_worlds: int, keep_landings: bool = False):
+        self.n = int(num_worlds)
+        self.keep_landings = keep_landings
+        self.landings: list[Tensor] = []
+        z = lambda dt=torch.bool: torch.zeros(self.n, dtype=dt)  # noqa: E731
+        self.hit, self.returned, self.landed = z(), z(), z()
+        self.err_ret, self.err_any = z(torch.float64), z(torch.float64)
+        self.land_xy = torch.zeros(self.n, 2, dtype=torch.float64)
+        self.ep_task, self.ep_total, self.ep_len = z(torch.float64), z(torch.float64), z(torch.long)
+        self.clear()
+
+    def clear(self) -> None:
+        """Zero the totals (per-world progress of live balls and episodes is kept)."""
+        self.balls = self.hits = self.returns = self.landed_any = 0
+        self.err_ret_sum = self.err_any_sum = 0.0
+        self.episodes = self.falls = self.steps = 0
+        self.j_task = self.j_total = 0.0
+        self.len_sum = 0
+        self.landings = []
+
+    def update(self, info: dict, reward: Tensor, target: Tensor, terminated: Tensor, truncated: Tensor) -> None:
+        """Fold one env step in. ``reward [N]`` what the learner got, ``target [N, 3]`` p_ball* before the step."""
+        ev = info["events"]
+        unstable = info["unstable"].cpu().bool()
+        relaunch = info["relaunch"].cpu().bool()
+        term, trunc = terminated.cpu().bool(), truncated.cpu().bool()
+        self.hit |= ev.hit[:, 0].cpu().bool()
+        land_pos = ev.land_pos[:, :2].cpu().to(torch.float64)
+        err = (land_pos - target[:, :2].cpu().to(torch.float64)).norm(dim=-1)
+        first_land = ev.landed.any(-1).cpu().bool() & self.hit & ~self.landed
+        self.err_any = torch.where(first_land, err, self.err_any)
+        self.land_xy = torch.where(first_land.unsqueeze(-1), land_pos, self.land_xy)
+        self.landed |= first_land
+        new_ret = ev.returned[:, 0].cpu().bool() & ~self.returned
+        self.err_ret = torch.where(new_ret, err, self.err_ret)
+        self.returned |= new_ret
+        r_task = info["reward_terms"]["task"][:, 0].cpu().to(torch.float64)
+        self.ep_task += r_task
+        self.ep_total += reward.cpu().to(torch.float64)
+        self.ep_len += 1
+        self.steps += self.n
+
+        stable = ~unstable
+        counted = (term & stable) | (relaunch & self.hit) | (trunc & stable & self.hit)
+        self.balls += int(counted.sum())
+        self.hits += int((counted & self.hit).sum())
+        ret = counted & self.returned
+        self.returns += int(ret.sum())
+        self.err_ret_sum += float(self.err_ret[ret].sum())
+        land = counted & self.landed
+        self.landed_any += int(land.sum())
+        self.err_any_sum += float(self.err_any[land].sum())
+        if self.keep_landings and bool(ret.any()):
+            self.landings.append(self.land_xy[ret].clone())
+
+        done = term | trunc
+        ended = done & stable
+        self.episodes += int(ended.sum())
+        self.falls += int((ended & (info["reason"].cpu() == REASON["fall"])).sum())
+        self.j_task += float(self.ep_task[ended].sum())
+        self.j_total += float(self.ep_total[ended].sum())
+        self.len_sum += int(self.ep_len[ended].sum())
+
+        new_ball = done | relaunch
+        for name in ("hit", "returned", "landed"):
+            setattr(self, name, getattr(self, name) & ~new_ball)
+        for name in ("ep_task", "ep_total"):
+            setattr(self, name, torch.where(done, 0.0, getattr(self, name)))
+        self.ep_len = torch.where(done, 0, self.ep_len)
+
+    def summary(self, dt: float) -> dict[str, float]:
+        """Rates and means of what was counted since ``clear`` (absent where nothing was counted)."""
+        out: dict[str, float] = {}
+        if self.balls:
+            out.update(balls=float(self.balls), hit_rate=self.hits / self.balls, return_rate=self.returns / self.balls)
+        if self.returns:
+            out["landing_error"] = self.err_ret_sum / self.returns
+        if self.landed_any:
+            out["landing_error_any"] = self.err_any_sum / self.landed_any
+        if self.episodes:
+            e = self.episodes
+            out.update(episodes=float(e), fall_rate=self.falls / e, J=self.j_task / e, J_total=self.j_total / e,
+                       episode_length_s=self.len_sum * dt / e, balls_per_episode=self.balls / e)
+        return out
+
+    def landing_points(self) -> Tensor:
+        """Landing (x, y) of every returned ball seen (needs ``keep_landings``)."""
+        return torch.cat(self.landings) if self.landings else torch.zeros(0, 2, dtype=torch.float64)
+
+
+def corner_targets(target_x: tuple[float, float], target_y: tuple[float, float]) -> dict[str, tuple[float, float]]:
+    """The four corners of the p_ball* sampling box in the opponent's half (player 0's view, x > 0)."""
+    (x0, x1), (y0, y1) = target_x, target_y
+    return {"short_right": (x0, y0), "short_left": (x0, y1), "deep_right": (x1, y0), "deep_left": (x1, y1)}
+
+
+@torch.no_grad()
+def run_episodes(env, policy: Policy, episodes: int, max_steps: int, seed: int = 0,
+                 target_xy: tuple[float, float] | None = None, keep_landings: bool = False) -> TaskStats:
+    """Play task-mode episodes with a deterministic policy until ``episodes`` ended or ``max_steps``.
+
+    ``target_xy`` fixes p_ball* for every ball (through the env's target queue, refilled as it
+    drains); otherwise targets are random as in training.
+    """
+    obs = env.reset(seed=seed)
+    n = env.num_worlds
+    ids = torch.arange(n)
+    stats = TaskStats(n, keep_landings=keep_landings)
+    if target_xy is not None:
+        xy = torch.tensor(target_xy, dtype=torch.float32)
+        env.set_ball_target(ids, 0, xy)
+        _top_up(env, xy)
+    for _ in range(max_steps):
+        target = env.ball_target[:, 0].clone()
+        a = policy(obs["s_t"][:, 0], obs["s_g"][:, 0])
+        obs, r, term, trunc, info = env.step(a.unsqueeze(1))
+        stats.update(info, r[:, 0], target, term, trunc)
+        if target_xy is not None:
+            _top_up(env, xy)
+        if stats.episodes >= episodes:
+            break
+    return stats
+
+
+def _top_up(env, xy: Tensor, low: int = 2, fill: int = 8) -> None:
+    need = (env.queue_len[:, 0] < low).nonzero().squeeze(-1)
+    if need.numel():
+        env.queue_ball_targets(need, 0, xy.view(1, 1, 2).expand(need.numel(), fill, 2))
+
+
+def evaluate(env, policy: Policy, episodes: int, max_steps: int, seed: int = 0,
+             targets: dict[str, tuple[float, float]] | None = None) -> dict[str, float]:
+    """``eval/...`` metrics with random targets, and per fixed target when ``targets`` are given."""
+    out = {f"eval/{k}": v for k, v in run_episodes(env, policy, episodes, max_steps, seed).summary(env.dt).items()}
+    out["eval/score"] = out.get("eval/return_rate", 0.0) + 0.1 * out.get("eval/hit_rate", 0.0)
+    for name, xy in (targets or {}).items():
+        res = run_episodes(env, policy, episodes, max_steps, seed, target_xy=xy).summary(env.dt)
+        for k in ("return_rate", "landing_error", "hit_rate"):
+            if k in res:
+                out[f"eval/target_{name}_{k}"] = res[k]
+    return out
+
+
+def plot_landings(court, targets: dict[str, tuple[float, float]], landings: dict[str, Tensor], path: str | Path,
+                  title: str = "") -> Path:
+    """Opponent's half seen from above: each fixed target (cross) and where the returns landed (dots)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    L, W = court.half_length, court.half_width
+    fig, ax = plt.subplots(figsize=(6.0, min(8.0, max(3.0, 6.0 * 2 * W / L))))
+    ax.plot([0, L, L, 0, 0], [-W, -W, W, W, -W], color="k", lw=1)
+    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for i, (name, xy) in enumerate(targets.items()):
+        c = colors[i % len(colors)]
+        pts = landings.get(name)
+        if pts is not None and len(pts):
+            ax.scatter(pts[:, 0], pts[:, 1], s=8, color=c, alpha=0.6)
+        ax.scatter([xy[0]], [xy[1]], marker="x", s=80, color=c, label=name)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (m, from the net)")
+    ax.set_ylabel("y (m)")
+    ax.legend(fontsize=7, loc="upper right")
+    ax.set_title(title or "landings per fixed target", fontsize=9)
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def nan_to_none(d: dict[str, float]) -> dict[str, float | None]:
+    """JSON-friendly copy (NaN -> None)."""
+    return {k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in d.items()}
+
+
+def evaluate_checkpoint(path: str | Path, episodes: int = 64, envs: int = 16, max_s: float = 120.0, seed: int = 0,
+                        fixed_targets: bool = True, out_dir: str | Path | None = None, threads: int = 2) -> dict:
+    """Evaluate a task-policy checkpoint in the sport world it was trained in; writes eval.json and PNGs.
+
+    Random targets as in training, then (``fixed_targets``) p_ball* fixed at each corner of the
+    target box; a PNG of where the returns landed per target, and the run's learning curves when
+    the checkpoint sits in (or under) a run folder with ``metrics.csv``.
+    """
+    import json
+
+    from lma_core.config.loader import from_dict
+    from lma_core.sim.ball import court_from_preset
+    from lma_core.sim.sport import SportPreset
+    from lma_core.sim.vec_env import SportVecEnv
+    from lma_core.train.logging import plot_curves
+    from lma_core.train.task import CURVE_KEYS, PROGRESS_KEYS, load_task_policy
+
+    policy, meta = load_task_policy(path)
+    preset = from_dict(SportPreset, meta["sport_preset"], source=f"{path} (sport_preset)")
+    env = SportVecEnv(preset, envs, 1, mode="task", seed=seed, num_threads=threads)
+    max_steps = max(1, round(max_s / env.dt))
+    ckpt = Path(path)
+    out = Path(out_dir) if out_dir is not None else ckpt.parent / "eval"
+    out.mkdir(parents=True, exist_ok=True)
+    try:
+        res = run_episodes(env, policy, episodes, max_steps, seed).summary(env.dt)
+        doc: dict = {"checkpoint": str(ckpt), "sport": preset.sport, "env_steps": meta.get("env_steps"),
+                     "prior_random_weights": meta.get("prior", {}).get("random_weights"), "episodes_asked": episodes,
+                     "worlds": envs, "random_targets": res, "fixed_targets": {}}
+        if fixed_targets:
+            targets = corner_targets(preset.episode.target_x, preset.episode.target_y)
+            landings = {}
+            for name, xy in targets.items():
+                st = run_episodes(env, policy, episodes, max_steps, seed, target_xy=xy, keep_landings=True)
+                doc["fixed_targets"][name] = {"target_xy": list(xy), **st.summary(env.dt)}
+                landings[name] = st.landing_points()
+            doc["landings_png"] = str(plot_landings(court_from_preset(preset), targets, landings, out / "landings.png",
+                                                    f"{preset.sport}: returns per fixed target"))
+    finally:
+        env.close()
+    for run_dir in (ckpt.parent, ckpt.parent.parent):
+        if (run_dir / "metrics.csv").is_file():
+            png = plot_curves(run_dir / "metrics.csv", out / "curves.png", list(dict.fromkeys((*PROGRESS_KEYS, *CURVE_KEYS))))
+            doc["curves_png"] = str(png) if png else None
+            break
+    (out / "eval.json").write_text(json.dumps(doc, indent=2, default=float) + "\n", encoding="utf-8")
+    return doc
