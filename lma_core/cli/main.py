@@ -3,6 +3,8 @@
 
 from __future__ import annotations
 
+import importlib
+
 import typer
 
 from lma_core.cli import bench, check
@@ -17,6 +19,7 @@ app = typer.Typer(
 app.add_typer(bench.app, name="bench")
 app.add_typer(check.app, name="check")
 # Sub-command modules register here, one line each:
+app.add_typer(importlib.import_module("lma_core.cli.train").app, name="train")
 
 
 @app.callback()
