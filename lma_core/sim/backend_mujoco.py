@@ -53,8 +53,11 @@ class MujocoBackend:
         self._setup_contact_tables()
         self._setup_ball_refine()
         self._body_idx = np.concatenate([p.body_ids for p in ix.players]) if ix.players and not ix.kinematic else np.zeros(0, np.int64)
-        self._racket_idx = np.array([p.racket_body for p in ix.players], dtype=np.int64)
-        self._root_of = m.body_rootid.copy()
+        self._racket_idx = np.array([p.racket_body for p in ix.players if p.racket_body >= 0], dtype=np.int64)
+        if self._racket_idx.size not in (0, P):
+            raise SimulationError("either every player or none has a racket")
+        self._sel = np.concatenate([self._body_idx, self._racket_idx]).astype(np.int64)
+        self._sel_root = m.body_rootid[self._sel]
 
         f8 = np.float64
         self._ctrl = np.zeros((N, m.nu), f8)
@@ -244,28 +247,32 @@ class MujocoBackend:
 
     def _derive(self) -> None:
         """Vectorised over worlds: body/racket poses and origin velocities, ball, instability."""
-        b = self._b
-        # cvel is [omega, v] with v the velocity of the point at the root body's subtree com
-        omega = self._cvel[:, :, :3]
-        lever = self._xpos - self._subcom[:, self._root_of]
-        lin = self._cvel[:, :, 3:] + np.cross(omega, lever)
-        if self._body_idx.size:
+        b, sel = self._b, self._sel
+        if sel.size:
             N, P = self.num_worlds, self.num_players
-            idx = self._body_idx
-            np.copyto(b["body_pos"], self._xpos[:, idx].reshape(N, P, 24, 3))
-            np.copyto(b["body_quat"], self._xquat[:, idx].reshape(N, P, 24, 4))
-            np.copyto(b["body_linvel"], lin[:, idx].reshape(N, P, 24, 3))
-            np.copyto(b["body_angvel"], omega[:, idx].reshape(N, P, 24, 3))
-        if self._racket_idx.size and self._racket_idx[0] >= 0:
-            r = self._racket_idx
-            np.copyto(b["racket_pos"], self._xpos[:, r])
-            np.copyto(b["racket_quat"], self._xquat[:, r])
-            np.copyto(b["racket_linvel"], lin[:, r])
+            # cvel = [omega, v] with v the velocity of the point at the root's subtree com
+            cv = self._cvel[:, sel]
+            w, v = cv[..., :3], cv[..., 3:]
+            arm = self._xpos[:, sel] - self._subcom[:, self._sel_root]
+            lin = np.empty_like(v)
+            lin[..., 0] = v[..., 0] + w[..., 1] * arm[..., 2] - w[..., 2] * arm[..., 1]
+            lin[..., 1] = v[..., 1] + w[..., 2] * arm[..., 0] - w[..., 0] * arm[..., 2]
+            lin[..., 2] = v[..., 2] + w[..., 0] * arm[..., 1] - w[..., 1] * arm[..., 0]
+            nb = self._body_idx.size
+            if nb:
+                b["body_pos"].reshape(N, nb, 3)[:] = self._xpos[:, self._body_idx]
+                b["body_quat"].reshape(N, nb, 4)[:] = self._xquat[:, self._body_idx]
+                b["body_linvel"].reshape(N, nb, 3)[:] = lin[:, :nb]
+                b["body_angvel"].reshape(N, nb, 3)[:] = w[:, :nb]
+            if self._racket_idx.size:
+                b["racket_pos"][:] = self._xpos[:, self._racket_idx]
+                b["racket_quat"][:] = self._xquat[:, self._racket_idx]
+                b["racket_linvel"][:] = lin[:, nb:]
         if self._has_ball:
-            np.copyto(b["ball_pos"], self._qpos[:, self._bq:self._bq + 3])
-            np.copyto(b["ball_vel"], self._qvel[:, self._bv:self._bv + 3])
+            b["ball_pos"][:] = self._qpos[:, self._bq:self._bq + 3]
+            b["ball_vel"][:] = self._qvel[:, self._bv:self._bv + 3]
         finite = np.isfinite(self._qpos).all(1) & np.isfinite(self._qvel).all(1)
-        b["unstable"][:] = ~finite | self._warned | b["unstable"]
+        np.logical_or(b["unstable"], ~finite | self._warned, out=b["unstable"])
 
     def state(self) -> WorldState:
         """The (shared, in-place updated) state after the last step/write/reset."""

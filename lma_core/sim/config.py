@@ -23,10 +23,16 @@ class HumanoidConfig:
     """Per-hinge (e.g. ``L_Knee_y``) PD-target scale replacing PHC's (pi; knee flexion 5)."""
     clip_actions: bool = True
     """Clip actions to [-1, 1] before scaling them to PD targets."""
-    armature: float = 0.02
-    """Rotor inertia added to every hinge (kg m^2), as in PHC's humanoid."""
+    armature: float = 0.05
+    """Rotor inertia added to every hinge (kg m^2). PHC uses 0.02 (Isaac Gym); MuJoCo at the
+    1/90 s step needs >= 0.03 for the PD statue to stand (see presets/table_tennis.toml)."""
+    damping: Literal["joint", "actuator"] = "joint"
+    """Where the PD's kd lives. "joint": passive hinge damping (implicit, never clamped), the
+    actuator gives the force-limited kp term; "actuator": ``<position kv>`` with the whole PD
+    force clamped. MuJoCo drops the implicit kv derivative while the force saturates, so at
+    1/120 s a light body driven into its force limit overshoots and can blow up ("joint" is stable)."""
     joint_damping: float = 0.0
-    """Passive damping on every hinge (N m s/rad); the PD actuators already damp."""
+    """Extra passive damping on every hinge (N m s/rad), on top of the PD's kd."""
     limited: bool = True
     """Enforce the hinge ranges (+-pi, shoulders/elbows +-4 pi)."""
     friction: float = 1.0
@@ -57,8 +63,10 @@ class ContactConfig:
 
     solref: tuple[float, float] = (-20000.0, -30.0)
     """MuJoCo solref; negative values are (-stiffness, -damping) per unit mass, tuned to rebound rules."""
-    solimp: tuple[float, float, float, float, float] = (0.99, 0.99, 0.001, 0.5, 2.0)
-    """MuJoCo solimp (dmin, dmax, width, midpoint, power)."""
+    solimp: tuple[float, float, float, float, float] = (0.0, 0.99, 0.01, 0.5, 2.0)
+    """MuJoCo solimp (dmin, dmax, width, midpoint, power). The impedance ramps from 0 to 0.99 over
+    the first centimetre of penetration, so the bounce barely depends on where between two
+    physics steps the ball first touches (restitution spread +-0.6 % instead of +-4 %)."""
     friction: float = 0.3
     """Sliding friction coefficient (condim 3: tangential friction gives spin off the racket)."""
 
@@ -139,9 +147,9 @@ class SceneConfig:
 class PhysicsConfig:
     """Integrator, timestep and solver settings (mapped to MuJoCo enums in scene.py)."""
 
-    timestep: float = 1.0 / 120.0
+    timestep: float = 1.0 / 90.0
     """Physics timestep (s)."""
-    n_substeps: int = 4
+    n_substeps: int = 3
     """Physics steps per control step; control_dt = timestep * n_substeps."""
     control_hz: float = 30.0
     """Control frequency (paper A.1: 30 Hz); must equal 1 / (timestep * n_substeps)."""

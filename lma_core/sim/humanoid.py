@@ -177,10 +177,11 @@ def add_humanoid(
                     name=jname, type=mujoco.mjtJoint.mjJNT_HINGE, axis=axis.tolist(),
                     range=[-ranges[name], ranges[name]],
                     limited=mujoco.mjtLimited.mjLIMITED_TRUE if cfg.limited else mujoco.mjtLimited.mjLIMITED_FALSE,
-                    armature=cfg.armature, damping=cfg.joint_damping,
+                    armature=cfg.armature,
+                    damping=cfg.joint_damping + (kd if cfg.damping == "joint" else 0.0),
                 )
                 act = spec.add_actuator(name=jname, target=jname, trntype=mujoco.mjtTrn.mjTRN_JOINT)
-                act.set_to_position(kp=kp, kv=kd)
+                act.set_to_position(kp=kp, kv=kd if cfg.damping == "actuator" else 0.0)
                 act.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
                 act.forcerange = [-flim, flim]
                 act.ctrllimited = mujoco.mjtLimited.mjLIMITED_FALSE

@@ -81,9 +81,15 @@ def rebound(preset: SportPreset, drop_height: float | None = None, seconds: floa
             apex = max(apex, _apex(z, vz, preset))
     be.close()
     height = apex - top - r
-    ok = lim.rebound_min <= height <= lim.rebound_max if drop_height is None else bool(bounced)
-    return {"drop_height_m": h, "rebound_height_m": height, "restitution": math.sqrt(max(height, 0) / h),
-            "window_m": [lim.rebound_min, lim.rebound_max], "ok": bool(ok)}
+    out = {"drop_height_m": h, "rebound_height_m": height, "restitution": math.sqrt(max(height, 0) / h),
+           "window_m": [lim.rebound_min, lim.rebound_max]}
+    if drop_height is not None:
+        return {**out, "ok": bool(bounced)}
+    # where between two physics steps the ball first touches changes the bounce a little:
+    # sample drop heights +-3 % and report the restitution range
+    es = [rebound(preset, drop_height=h * f, seconds=seconds)["restitution"] for f in (0.97, 0.985, 1.015, 1.03)]
+    return {**out, "restitution_range": [min(es + [out["restitution"]]), max(es + [out["restitution"]])],
+            "ok": bool(lim.rebound_min <= height <= lim.rebound_max)}
 
 
 def _apex(z: float, vz: float, preset: SportPreset) -> float:

@@ -222,6 +222,7 @@ def build_scene(
     with_ball = with_ball and sport != "ground"
     spec = mujoco.MjSpec()
     spec.modelname = f"lma_{sport}"
+    spec.compiler.degree = False  # joint ranges are in radians
     _apply_physics(spec, phys)
     spec.worldbody.add_light(name="sun", pos=[0, 0, 6], dir=[0, 0, -1], type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL)
     everything = phys.contact_filter == "all"
