@@ -166,7 +166,7 @@ class PriorTrainer:
         if teacher_first:
             self._teacher_eval = {}
         for name, lib in sets:
-            n = min(len(lib.durations), self.cfg.run.eval_episodes)
+            n = min(lib.num_clips, self.cfg.run.eval_episodes)
             env = self._eval_env(name, lib, n)
             res = evaluate_tracking(env, student, torch.arange(n))
             out.update({f"eval/{name}_{k}": v for k, v in res.items()})
@@ -178,7 +178,7 @@ class PriorTrainer:
         s, ref = self._split(self.obs)
         mu_e, logvar_e, mu_p, logvar_p = self.vae.encode(s, ref)
         out["eval/kl"] = float(gaussian_kl(mu_e, logvar_e, mu_p, logvar_p).mean())
-        fr = prior_fall_rate(self._eval_env("train", self.library, min(len(self.library.durations), self.cfg.run.eval_episodes)),
+        fr = prior_fall_rate(self._eval_env("train", self.library, min(self.library.num_clips, self.cfg.run.eval_episodes)),
                              self.vae, self.cfg.distill.eval_prior_s, self.cfg.distill.fall_height)
         out.update({f"eval/prior_{k}": v for k, v in fr.items()})
         out["eval/train_success_score"] = 1000.0 * out["eval/train_success"] - out["eval/train_mpjpe_mm"]

@@ -102,7 +102,7 @@ class TrackerTrainer:
 
     def _eval_env(self, name: str, library) -> TrackingEnv:
         if name not in self._eval_envs:
-            n = min(len(library.durations), self.cfg.run.eval_episodes)
+            n = min(library.num_clips, self.cfg.run.eval_episodes)
             self._eval_envs[name] = make_env(self.cfg.env, n, library, self.cfg.run.seed + 1, random_start=False)
         return self._eval_envs[name]
 
@@ -112,7 +112,7 @@ class TrackerTrainer:
         out = {}
         sets = [("train", self.library)] + ([("holdout", self.holdout)] if self.holdout is not None else [])
         for name, lib in sets:
-            n = min(len(lib.durations), self.cfg.run.eval_episodes)
+            n = min(lib.num_clips, self.cfg.run.eval_episodes)
             res = evaluate_tracking(self._eval_env(name, lib), pol, torch.arange(n))
             out.update({f"eval/{name}_{k}": v for k, v in res.items()})
         # One number to pick the best checkpoint: success first, MPJPE (mm) breaks ties.

@@ -21,7 +21,6 @@ from torch import Tensor
 
 from lma_core.sim.observations import PROPRIO_DIM, proprio_obs
 from lma_core.sim.pd import action_scale_vector, action_to_target
-from lma_core.skeleton.rotations import quat_rotate_inv
 from lma_core.train.config import TrackingEnvConfig
 from lma_core.train.tracking import (REF_FEATURES_PER_FRAME, BodyState, mpjpe_mm, reference_features, too_far,
                                      tracking_reward)
@@ -41,7 +40,7 @@ class TrackingEnv:
         self.s_dim = PROPRIO_DIM
         self.act_dim = ACT_DIM
         self.gen = torch.Generator().manual_seed(seed)
-        self.durations = torch.as_tensor(library.durations, dtype=torch.float64)
+        self.durations = torch.as_tensor(library.clip_duration(), dtype=torch.float64)
         self.allowed = clip_ids if clip_ids is not None else torch.arange(len(self.durations))
         self.random_start = random_start
         self.max_steps = max(1, round(cfg.max_episode_s / self.dt))
@@ -77,7 +76,7 @@ class TrackingEnv:
         return self.lib.sample(clip, t)
 
     def _ref_state(self, r: dict[str, Tensor]) -> BodyState:
-        return BodyState(r["body_pos"].float(), r["body_quat"].float(), r["body_linvel"].float(), r["body_angvel"].float())
+        return BodyState(r["body_pos"].float(), r["body_rot"].float(), r["body_vel"].float(), r["body_ang_vel"].float())
 
     def _sim_state(self) -> BodyState:
         s = self.backend.state()
@@ -110,12 +109,9 @@ class TrackingEnv:
         self.clip[ids], self.t0[ids] = clip, t0.to(torch.float64)
         self.steps[ids], self.err_sum[ids] = 0, 0.0
         r = self._ref(clip, t0.to(torch.float64))
-        root = r["root_pos"].clone()
-        root[:, 2] += self.cfg.init_ground_margin
-        qpos = torch.cat([root, r["root_quat"], r["dof_pos"]], -1).to(torch.float64)
-        # MuJoCo's free joint takes the angular velocity in the root's local frame.
-        ang_local = quat_rotate_inv(r["root_quat"].to(torch.float64), r["root_angvel"].to(torch.float64))
-        qvel = torch.cat([r["root_linvel"].to(torch.float64), ang_local, r["dof_vel"].to(torch.float64)], -1)
+        qpos = r["qpos"].to(torch.float64).clone()  # MuJoCo convention: root pos, quat, 69 hinges
+        qpos[:, 2] += self.cfg.init_ground_margin
+        qvel = r["qvel"].to(torch.float64)  # root linear (world), angular (pelvis frame), hinges
         self.backend.write_state(ids, qpos, qvel)
 
     # --- VecEnv ---------------------------------------------------------------------------

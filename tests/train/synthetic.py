@@ -10,7 +10,7 @@ import torch
 
 from lma_core.sim.humanoid import rest_pelvis_height
 from lma_core.skeleton.fk import dof_to_local_quat, forward_kinematics
-from lma_core.skeleton.rotations import quat_angular_velocity, quat_normalize
+from lma_core.skeleton.rotations import quat_angular_velocity, quat_normalize, quat_rotate_inv
 
 
 def _dofs(kind: str, t: torch.Tensor) -> torch.Tensor:
@@ -26,6 +26,7 @@ class SyntheticLibrary:
 
     def __init__(self, kinds=("wave",), duration: float = 2.0, fps: float = 30.0, table_hz: float = 240.0):
         self.fps, self.kinds = fps, tuple(kinds)
+        self.num_clips = len(self.kinds)
         self.durations = torch.full((len(kinds),), float(duration), dtype=torch.float64)
         self.height = rest_pelvis_height(None, 0.002)
         # Tabulate on a fine grid once; sample() interpolates linearly (quaternions: nlerp).
@@ -55,8 +56,16 @@ class SyntheticLibrary:
             a, b = tab[clip_ids, i0], tab[clip_ids, i0 + 1]
             ww = w.view(-1, *([1] * (a.dim() - 1)))
             v = a + (b - a) * ww
-            out[k] = quat_normalize(v) if "quat" in k else v
+            if k == "body_rot":
+                v = quat_normalize(v)
+            elif k == "qpos":
+                v = torch.cat([v[:, :3], quat_normalize(v[:, 3:7]), v[:, 7:]], -1)
+            out[k] = v
         return out
+
+    def clip_duration(self):
+        """(C,) seconds per clip."""
+        return self.durations.numpy()
 
     def _exact(self, clip_ids: torch.Tensor, times: torch.Tensor) -> dict[str, torch.Tensor]:
         """Reference at ``times`` (s) of ``clip_ids``; velocities by central differences."""
@@ -66,6 +75,9 @@ class SyntheticLibrary:
         dof1, pos1, quat1, _ = self._pose(clip_ids, t + h)
         dof0, pos0, quat0, _ = self._pose(clip_ids, t - h)
         ang = quat_angular_velocity(quat0, quat1, 2 * h)
-        return {"body_pos": pos, "body_quat": quat, "body_linvel": (pos1 - pos0) / (2 * h), "body_angvel": ang,
-                "root_pos": root, "root_quat": quat[:, 0], "root_linvel": (pos1 - pos0)[:, 0] / (2 * h),
-                "root_angvel": ang[:, 0], "dof_pos": dof, "dof_vel": (dof1 - dof0) / (2 * h)}
+        vel = (pos1 - pos0) / (2 * h)
+        dof_vel = (dof1 - dof0) / (2 * h)
+        qpos = torch.cat([root, quat[:, 0], dof], -1)
+        qvel = torch.cat([vel[:, 0], quat_rotate_inv(quat[:, 0], ang[:, 0]), dof_vel], -1)
+        return {"body_pos": pos, "body_rot": quat, "body_vel": vel, "body_ang_vel": ang, "dof_pos": dof,
+                "dof_vel": dof_vel, "qpos": qpos, "qvel": qvel}
