@@ -217,8 +217,8 @@ class RestAligner:
         if len(p) < 3:
             return np.zeros(0, dtype=int)
         speed = np.linalg.norm(np.gradient(p, axis=0), axis=-1) * self.src.fps
-        low = p[..., 2] - np.percentile(p[..., 2], self.cfg.floor_percentile, axis=0)
-        ok = np.all((speed < self.cfg.contact_speed) & (low < self.cfg.contact_height), axis=1)
+        low = p[..., 2] - np.percentile(p[..., 2], self.cfg.floor.percentile, axis=0)
+        ok = np.all((speed < self.cfg.floor.contact_speed) & (low < self.cfg.floor.contact_height), axis=1)
         return np.flatnonzero(ok)
 
     def _align_feet(self, A: dict[str, np.ndarray], use_rest: bool) -> None:

@@ -19,7 +19,6 @@ is set per frame so that SMPL's lowest sole point is as high above the floor as 
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -27,13 +26,12 @@ import torch
 
 from lma_core.errors import InputFileError
 from lma_core.motion import axes
-from lma_core.motion.alignment import (SMPL_INDEX, SMPL_PARENTS, SMPL_REST, UPPER, RestAligner, axis_rot,
-                                       leg_length, unit)
+from lma_core.motion.alignment import SMPL_INDEX, SMPL_PARENTS, SMPL_REST, UPPER, RestAligner, leg_length, unit
 from lma_core.motion.clip import SmplClip, continuous_quats
 from lma_core.motion.joint_maps import JointMap
-from lma_core.motion.quality import FOOT_BODIES, sole_offsets
+from lma_core.motion.floor import FloorConfig, face_plus_x, place_on_floor
 from lma_core.motion.source import SourceMotion
-from lma_core.skeleton import fk, smpl
+from lma_core.skeleton import smpl
 from lma_core.skeleton.rotations import matrix_to_quat
 
 
@@ -43,20 +41,8 @@ class RetargetConfig:
 
     scale_to_smpl: bool = True
     """Scale root motion by SMPL leg length / source leg length (False: keep the source's metres)."""
-    floor_follows_contacts: bool = True
-    """Let the floor follow the stance feet (mocap floors drift); False: one constant floor per clip."""
-    contact_speed: float = 0.25
-    """A foot point moving slower than this over the ground (m/s) is standing on the floor."""
-    contact_height: float = 0.04
-    """...and is at most this much (m) above the lowest foot height nearby in time."""
-    contact_smooth_s: float = 0.05
-    """Foot positions are box-smoothed over this many seconds before measuring their speed."""
-    floor_window_s: float = 0.5
-    """The floor height is a running median of contact heights over this window (seconds)."""
-    floor_percentile: float = 2.0
-    """Constant-floor fallback: this percentile of the per-frame lowest sole height."""
-    canonical_start: bool = True
-    """Rotate about z and shift so the first frame faces +x with the pelvis above the origin."""
+    floor: FloorConfig = FloorConfig()
+    """Floor placement and facing (shared with the SMPL-file importers)."""
     rest_tolerance_deg: float = 60.0
     """A rest pose whose legs or spine deviate more than this from SMPL's is not a usable T-pose."""
     twist_frames: int = 240
@@ -162,71 +148,15 @@ class _Retarget:
         for j in range(1, 24):
             local[:, j] = np.swapaxes(glob[:, SMPL_PARENTS[j]], -1, -2) @ glob[:, j]
         root = self.s * (self.Ps[:, self.S["pelvis"]] @ self.C.T)
-        if self.cfg.canonical_start:
-            fwd = glob[0, 0, :, 0]
-            yaw = math.atan2(fwd[1], fwd[0])
-            rz = axis_rot(np.array([0.0, 0.0, 1.0]), np.array([-yaw]))[0]
-            local[:, 0] = rz @ local[:, 0]
-            root = root @ rz.T
-            root[:, :2] -= root[0, :2]
         q_smpl = matrix_to_quat(torch.from_numpy(local)).numpy()
         q_body = continuous_quats(q_smpl[:, list(smpl.BODY_TO_SMPL)])
-        root = self._floor(q_body, root)
+        if self.cfg.floor.canonical_start:
+            q_body, root = face_plus_x(q_body, root)
+        root, info, warns = place_on_floor(q_body, root, self.src.fps, self.cfg.floor)
+        self.meta.update(info)
+        self.warnings += warns
         return SmplClip(name=self.src.name, fps=self.src.fps, local_rot=q_body, root_pos=root,
                         source=self.src.path, warnings=tuple(self.warnings), meta=self.meta)
-
-    def _floor(self, q_body: np.ndarray, root: np.ndarray) -> np.ndarray:
-        """Shift the pelvis height per frame so SMPL's feet stand on the floor where they rest.
-
-        The scaled source root height is a first guess; SMPL's own feet (from FK) then show where
-        the floor is under every stance (see :func:`floor_height`), whatever the source rig's
-        feet look like. Between stances (flights, jumps) the floor is interpolated.
-        """
-        pos, _ = fk.forward_kinematics_np(q_body, root)
-        idx = [smpl.BODY_NAMES.index(b) for b in FOOT_BODIES]
-        h_pts = pos[:, idx, 2] - sole_offsets()
-        floor, n_contact = floor_height(h_pts, pos[:, idx, :2], self.src.fps, self.cfg)
-        if n_contact == 0:
-            self.warnings.append("no foot contact found; the floor is a low percentile of the foot heights")
-        out = root.copy()
-        out[:, 2] -= floor
-        self.meta["contact_frames"] = n_contact
-        self.meta["floor_drift_m"] = round(float(floor.max() - floor.min()), 4)
-        return out
-
-
-def floor_height(h_pts: np.ndarray, xy_pts: np.ndarray, fps: float, cfg: RetargetConfig) -> tuple[np.ndarray, int]:
-    """Per-frame floor height under a clip: where the lowest foot point stands still, the floor is there.
-
-    ``h_pts (F, K)`` sole heights of the foot points, ``xy_pts (F, K, 2)`` their ground positions.
-    A frame is a contact frame when its lowest point moves slower than ``cfg.contact_speed`` and
-    is within ``cfg.contact_height`` of the lowest height in the surrounding window; the
-    floor follows those frames' heights (a running median over ``cfg.floor_window_s``), is
-    interpolated across flights and held at the ends. Mocap floors drift by centimetres, and a
-    constant floor would leave stance feet hovering or sinking. Without contacts (or with
-    ``cfg.floor_follows_contacts`` off) it is a low percentile of the lowest-point height.
-    """
-    F = h_pts.shape[0]
-    low = h_pts.min(axis=1)
-    k = h_pts.argmin(axis=1)
-    if F < 3 or not cfg.floor_follows_contacts:
-        return np.full(F, np.percentile(low, cfg.floor_percentile)), 0
-    half = max(1, int(round(cfg.contact_smooth_s * fps / 2)))
-    kernel = np.ones(2 * half + 1) / (2 * half + 1)
-    xy = np.stack([np.convolve(np.pad(xy_pts[:, j, c], half, mode="edge"), kernel, mode="valid")
-                   for j in range(xy_pts.shape[1]) for c in range(2)], axis=1).reshape(F, -1, 2)
-    vel = np.linalg.norm(np.gradient(xy, axis=0), axis=-1) * fps  # (F, K)
-    w = max(1, int(round(cfg.floor_window_s * fps / 2)))
-    padded = np.pad(low, w, mode="edge")
-    running_min = np.lib.stride_tricks.sliding_window_view(padded, 2 * w + 1).min(axis=1)
-    contact = np.flatnonzero((vel[np.arange(F), k] < cfg.contact_speed) & (low - running_min < cfg.contact_height))
-    if len(contact) == 0:
-        return np.full(F, np.percentile(low, cfg.floor_percentile)), 0
-    samples = low[contact]
-    lo_idx = np.searchsorted(contact, contact - w, side="left")
-    hi_idx = np.searchsorted(contact, contact + w, side="right")
-    smooth = np.array([np.median(samples[a:b]) for a, b in zip(lo_idx, hi_idx)])
-    return np.interp(np.arange(F), contact, smooth), len(contact)
 
 
 def retarget(src: SourceMotion, jmap: JointMap, cfg: RetargetConfig | None = None, *,

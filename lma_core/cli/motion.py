@@ -1,0 +1,164 @@
+"""``lma motion ...``: import mocap into a motion library, inspect it, preview a clip.
+
+    lma motion import data/cmu --out runs/motion/lib.npz       # folders are searched recursively
+    lma motion import my.bvh --joint-map my_rig.toml --units cm --out lib.npz
+    lma motion info lib.npz
+    lma motion preview lib.npz --clip cgspeed/131_01 --out clip.png
+    lma motion build-default --out runs/motion/train_lib.npz   # the trainer's clip set
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from lma_core.cli.common import print_json, user_errors
+
+app = typer.Typer(help="Motion clips: import (BVH, AMASS, SMPL pkl, DeepMimic), inspect, preview.", no_args_is_help=True)
+
+
+def _options(joint_map: Optional[str], units: Optional[str], up_axis: Optional[str], fps: Optional[float]):
+    from lma_core.motion.importer import ImportOptions
+    from lma_core.motion.joint_maps import load_joint_map
+
+    return ImportOptions(joint_map=load_joint_map(joint_map) if joint_map else None, units=units,
+                         up_axis=up_axis, fps=fps)
+
+
+def _clip_line(c, q) -> str:
+    warn = f"  [{len(c.warnings)} warning(s)]" if c.warnings else ""
+    return (f"{c.name:40s} {c.num_frames:6d} frames {c.duration:7.2f} s  feet on floor {100 * q.foot_on_floor_frac:5.1f}%"
+            f"  max joint speed {q.max_joint_speed:5.1f} m/s{warn}")
+
+
+@app.command("import")
+def import_cmd(
+    paths: list[Path] = typer.Argument(..., help="Motion files (.bvh .npz .pkl .txt) or folders."),
+    out: Path = typer.Option(..., "--out", help="Library file to write (.npz)."),
+    joint_map: Optional[str] = typer.Option(None, "--joint-map", help="Joint map TOML (or a shipped map name) for BVH rigs."),
+    units: Optional[str] = typer.Option(None, "--units", help="Source units: m, cm, mm, inch, ft, cmu or metres per unit."),
+    up_axis: Optional[str] = typer.Option(None, "--up-axis", help="Source up axis: x, y, z, -y, ... (default: detected)."),
+    fps: Optional[float] = typer.Option(None, "--fps", help="Frame rate to use instead of the file's."),
+    as_json: bool = typer.Option(False, "--json", help="Print a JSON summary instead of lines."),
+) -> None:
+    """Import clips, retarget them to SMPL and write one motion library."""
+    with user_errors():
+        from tqdm import tqdm
+
+        from lma_core.errors import LmaError
+        from lma_core.motion.importer import find_motion_files, import_paths
+        from lma_core.motion.library import build_library
+        from lma_core.motion.quality import clip_quality
+
+        opts = _options(joint_map, units, up_axis, fps)
+        n = len(find_motion_files(paths))
+        with tqdm(total=n, desc="import", unit="file", file=sys.stderr, disable=as_json or n < 2) as bar:
+            clips, failures = import_paths(paths, opts, progress=lambda f: bar.update(1))
+        if not clips:
+            raise LmaError("no clip imported" + "".join(f"\n  {f}: {m}" for f, m in failures))
+        lib = build_library(clips)
+        lib.save(out)
+        rows = []
+        for c in clips:
+            q = clip_quality(c)
+            rows.append({"clip": c.name, "frames": c.num_frames, "seconds": round(c.duration, 3),
+                         "warnings": list(c.warnings), **q.as_dict()})
+            if not as_json:
+                typer.echo(_clip_line(c, q))
+                for w in c.warnings:
+                    typer.echo(f"    warning: {w}")
+        summary = {"library": str(out), "clips": len(clips), "frames": lib.num_frames, "fps": lib.fps,
+                   "seconds": round(lib.total_seconds(), 2), "failed": [{"file": f, "error": m} for f, m in failures]}
+        if as_json:
+            print_json({**summary, "per_clip": rows})
+            return
+        for f, m in failures:
+            typer.secho(f"failed: {m}", fg=typer.colors.RED, err=True)
+        typer.echo(f"wrote {out}: {len(clips)} clips, {lib.num_frames} frames at {lib.fps:g} Hz, "
+                   f"{lib.total_seconds() / 60:.1f} min" + (f"; {len(failures)} file(s) failed" if failures else ""))
+
+
+@app.command()
+def info(
+    library: Path = typer.Argument(..., help="A motion library (.npz)."),
+    as_json: bool = typer.Option(False, "--json", help="Print JSON."),
+) -> None:
+    """List the clips of a motion library."""
+    with user_errors():
+        from lma_core.motion.library import MotionLibrary
+
+        lib = MotionLibrary.load(library)
+        dur = lib.clip_duration()
+        clips = [{"clip": n, "frames": int(f), "seconds": round(float(d), 3), "format": m.get("format"),
+                  "flags": m.get("flags", []), "warnings": len(m.get("warnings", []))}
+                 for n, f, d, m in zip(lib.names, lib.clip_frames, dur, lib.meta)]
+        doc = {"library": str(library), "clips": lib.num_clips, "frames": lib.num_frames, "fps": lib.fps,
+               "seconds": round(lib.total_seconds(), 2), "hours": round(lib.total_seconds() / 3600, 4)}
+        if as_json:
+            print_json({**doc, "per_clip": clips})
+            return
+        for c in clips:
+            flags = f"  flags: {','.join(c['flags'])}" if c["flags"] else ""
+            typer.echo(f"{c['clip']:40s} {c['frames']:6d} frames {c['seconds']:7.2f} s  {c['format']}{flags}")
+        typer.echo(f"{doc['clips']} clips, {doc['frames']} frames at {lib.fps:g} Hz, {doc['seconds'] / 60:.1f} min")
+
+
+@app.command()
+def preview(
+    source: Path = typer.Argument(..., help="A motion library (.npz written by `lma motion import`) or one clip file."),
+    out: Path = typer.Option(..., "--out", help="Image to write (.png)."),
+    clip: Optional[str] = typer.Option(None, "--clip", help="Clip name (needed when the source holds several)."),
+    panels: int = typer.Option(8, "--panels", min=1, max=40, help="Frames in the strip."),
+    joint_map: Optional[str] = typer.Option(None, "--joint-map", help="Joint map for a BVH clip file."),
+    units: Optional[str] = typer.Option(None, "--units", help="Units of a BVH clip file."),
+) -> None:
+    """Draw a strip of stick-figure frames of one clip."""
+    with user_errors():
+        from lma_core.errors import ConfigError
+        from lma_core.motion.preview import render_strip
+
+        if out.suffix.lower() != ".png":
+            raise ConfigError("--out", "suffix", f"{out.suffix or 'no suffix'}: previews are PNG images (USD export is `lma rally`'s job)")
+        pos, fps, name = _load_positions(source, clip, joint_map, units)
+        render_strip(pos, fps, out, title=name, panels=panels)
+        typer.echo(f"wrote {out}")
+
+
+def _load_positions(source: Path, clip: Optional[str], joint_map, units):
+    from lma_core.errors import InputFileError, LmaError
+    from lma_core.motion.amass import read_npz_dict
+    from lma_core.motion.importer import import_file
+    from lma_core.motion.library import FORMAT, MotionLibrary
+    from lma_core.skeleton import fk
+
+    if source.suffix.lower() == ".npz" and str(read_npz_dict(source).get("format", "")) == FORMAT:
+        lib = MotionLibrary.load(source)
+        if clip is None and lib.num_clips > 1:
+            raise LmaError(f"{source} holds {lib.num_clips} clips; pick one with --clip (e.g. {lib.names[0]})")
+        i = lib.clip_index(clip) if clip is not None else 0
+        return lib.clip(i)["body_pos"], lib.fps, lib.names[i]
+    clips = import_file(source, _options(joint_map, units, None, None))
+    if clip is not None:
+        match = [c for c in clips if c.name == clip or c.name.endswith("/" + clip)]
+        if not match:
+            raise InputFileError(source, f"no clip {clip!r}; it holds {', '.join(c.name for c in clips[:10])}")
+        clips = match
+    c = clips[0]
+    pos, _ = fk.forward_kinematics_np(c.local_rot, c.root_pos)
+    return pos, c.fps, c.name
+
+
+@app.command("build-default")
+def build_default(
+    out: Path = typer.Option(Path("runs/motion/train_lib.npz"), "--out", help="Library file to write."),
+    data: Optional[Path] = typer.Option(None, "--data", help="The shared mocap folder (default: ../shared/data beside the repo)."),
+    no_deepmimic: bool = typer.Option(False, "--no-deepmimic", help="Leave out the DeepMimic clips of the pybullet wheel."),
+) -> None:
+    """Build the tracker's default training library (CMU clips + DeepMimic clips, tennis-relevant subset)."""
+    with user_errors():
+        from lma_core.motion.datasets import build_default_library
+
+        print_json(build_default_library(out, data_dir=data, deepmimic=not no_deepmimic))

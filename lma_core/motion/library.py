@@ -1,0 +1,289 @@
+"""The motion library: clips resampled to one rate with everything a tracker needs per frame.
+
+Built once from :class:`SmplClip` s (``build_library``), saved as ONE ``.npz`` with no pickled
+objects (names and metadata are JSON strings), loaded by the trainer, and sampled there in
+batches on any torch device: ``lib.sample(clip_ids, times)`` returns the reference body
+positions, rotations, velocities and joint angles for the tracking reward, the observations and
+reference-state initialisation. All arrays are frame-concatenated over clips (``clip_start``,
+``clip_frames``), body order, w-first quaternions, world Z-up, float32 on disk.
+
+Per frame: ``local_rot (24, 4)``, ``root_pos (3)``, ``body_pos (24, 3)``, ``body_rot (24, 4)``,
+``body_vel (24, 3)`` and ``body_ang_vel (24, 3)`` (world frame, smoothed central differences),
+``dof_pos (69)`` (hinge angles x, y, z of bodies 1..23, in [-pi, pi]) and ``dof_vel (69)``.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from lma_core.errors import InputFileError, LmaError
+from lma_core.motion.amass import read_npz_dict
+from lma_core.motion.clip import SmplClip, continuous_quats
+from lma_core.skeleton import fk
+from lma_core.skeleton.rotations import (quat_angular_velocity, quat_conj, quat_mul, quat_normalize, quat_rotate,
+                                         quat_slerp, wrap_angle)
+
+FORMAT = "lma-motion-library"
+"""Value of the ``format`` entry of every library file."""
+
+FORMAT_VERSION = 1
+"""Bump when the stored arrays change meaning; loading another version is an error."""
+
+FRAME_ARRAYS: dict[str, tuple[int, ...]] = {
+    "local_rot": (24, 4), "root_pos": (3,), "body_pos": (24, 3), "body_rot": (24, 4),
+    "body_vel": (24, 3), "body_ang_vel": (24, 3), "dof_pos": (69,), "dof_vel": (69,),
+}
+"""Per-frame arrays of a library and the shape of one frame."""
+
+QUAT_ARRAYS = ("local_rot", "body_rot")
+ANGLE_ARRAYS = ("dof_pos",)
+
+
+@dataclass(frozen=True, kw_only=True)
+class LibraryConfig:
+    """How clips are turned into library frames."""
+
+    fps: float = 30.0
+    """Frame rate of every clip in the library (the control rate, paper A.1)."""
+    smooth_frames: int = 3
+    """Velocities are box-smoothed over this many frames (odd; 1 = raw central differences)."""
+
+
+def resample(clip: SmplClip, fps: float) -> tuple[np.ndarray, np.ndarray]:
+    """Local rotations (slerp) and root positions (linear) of a clip at ``fps``, from t = 0 to its end."""
+    n = int(np.floor(clip.duration * fps + 1e-6)) + 1
+    t = np.arange(n) / fps * clip.fps
+    i0 = np.minimum(np.floor(t).astype(int), clip.num_frames - 1)
+    i1 = np.minimum(i0 + 1, clip.num_frames - 1)
+    u = (t - i0)[:, None]
+    q = torch.from_numpy(np.asarray(clip.local_rot, dtype=np.float64))
+    rot = quat_slerp(q[i0], q[i1], torch.from_numpy(u).expand(n, 24)).numpy()
+    pos = clip.root_pos[i0] * (1 - u) + clip.root_pos[i1] * u
+    return continuous_quats(rot), pos
+
+
+def _smooth(x: np.ndarray, k: int) -> np.ndarray:
+    if k <= 1 or len(x) < 3:
+        return x
+    half = k // 2
+    w = np.ones(2 * half + 1) / (2 * half + 1)
+    flat = x.reshape(len(x), -1)
+    out = np.stack([np.convolve(np.pad(flat[:, c], half, mode="edge"), w, mode="valid") for c in range(flat.shape[1])], 1)
+    return out.reshape(x.shape)
+
+
+def continuous_hinges(dof: np.ndarray) -> np.ndarray:
+    """Pick, frame by frame, the hinge solution nearest the previous frame's (F, 69) -> (F, 69).
+
+    Rx(a) Ry(b) Rz(c) = Rx(a + pi) Ry(pi - b) Rz(c + pi): every rotation has two hinge solutions,
+    and the one with |b| <= pi/2 flips a and c by pi when b passes +-90 degrees (a knee bent past
+    a right angle bends about its y hinge). Following the nearer solution keeps angles and their
+    velocities continuous; both give the same rotation, so poses do not change.
+    """
+    a = dof.reshape(len(dof), -1, 3)
+    alt = np.stack([a[..., 0] + np.pi, np.pi - a[..., 1], a[..., 2] + np.pi], axis=-1)
+    alt = (alt + np.pi) % (2 * np.pi) - np.pi
+    out = a.copy()
+    for t in range(1, len(a)):
+        d0 = np.abs((a[t] - out[t - 1] + np.pi) % (2 * np.pi) - np.pi).sum(-1)
+        d1 = np.abs((alt[t] - out[t - 1] + np.pi) % (2 * np.pi) - np.pi).sum(-1)
+        out[t] = np.where((d1 < d0)[:, None], alt[t], a[t])
+    return out.reshape(dof.shape)
+
+
+def frame_arrays(local_rot: np.ndarray, root_pos: np.ndarray, fps: float, smooth: int) -> dict[str, np.ndarray]:
+    """Every per-frame array of one clip already at the library rate."""
+    q = torch.from_numpy(local_rot)
+    pos, rot = fk.forward_kinematics(q, torch.from_numpy(root_pos))
+    dof = continuous_hinges(fk.local_quat_to_dof(q).numpy())
+    n = len(local_rot)
+    if n > 1:
+        body_vel = np.gradient(pos.numpy(), 1.0 / fps, axis=0)
+        fwd = quat_angular_velocity(rot[:-1], rot[1:], 1.0 / fps).numpy()  # (n-1, 24, 3)
+        ang = np.concatenate([fwd[:1], 0.5 * (fwd[1:] + fwd[:-1]), fwd[-1:]], axis=0)
+        dof_vel = np.gradient(np.unwrap(dof, axis=0), 1.0 / fps, axis=0)
+    else:
+        body_vel, ang, dof_vel = (np.zeros((1, 24, 3)), np.zeros((1, 24, 3)), np.zeros((1, 69)))
+    return {"local_rot": local_rot, "root_pos": root_pos, "body_pos": pos.numpy(),
+            "body_rot": continuous_quats(rot.numpy()), "body_vel": _smooth(body_vel, smooth),
+            "body_ang_vel": _smooth(ang, smooth), "dof_pos": dof, "dof_vel": _smooth(dof_vel, smooth)}
+
+
+class MotionLibrary:
+    """Frame-concatenated clips plus their names and metadata; batched sampling in torch."""
+
+    def __init__(self, arrays: dict[str, np.ndarray], clip_start: np.ndarray, clip_frames: np.ndarray,
+                 fps: float, names: Sequence[str], meta: Sequence[dict[str, Any]]):
+        self.arrays = arrays
+        self.clip_start = np.asarray(clip_start, dtype=np.int64)
+        self.clip_frames = np.asarray(clip_frames, dtype=np.int64)
+        self.fps = float(fps)
+        self.names = list(names)
+        self.meta = [dict(m) for m in meta]
+        self._torch: dict[tuple[str, str], dict[str, Tensor]] = {}
+
+    @property
+    def num_clips(self) -> int:
+        """Number of clips."""
+        return len(self.names)
+
+    @property
+    def num_frames(self) -> int:
+        """Frames over all clips."""
+        return int(self.clip_frames.sum())
+
+    def clip_duration(self) -> np.ndarray:
+        """(C,) seconds from the first to the last frame of each clip."""
+        return (self.clip_frames - 1) / self.fps
+
+    def total_seconds(self) -> float:
+        """Seconds of motion in the library."""
+        return float(self.clip_duration().sum())
+
+    def clip_index(self, name: str) -> int:
+        """Index of a clip by name; the error lists similar names."""
+        if name in self.names:
+            return self.names.index(name)
+        import difflib
+
+        close = difflib.get_close_matches(name, self.names, n=5, cutoff=0.3)
+        raise LmaError(f"no clip named {name!r} in the library" + (f"; similar: {', '.join(close)}" if close else ""))
+
+    def clip(self, i: int) -> dict[str, np.ndarray]:
+        """All per-frame arrays of clip i (views)."""
+        a, n = int(self.clip_start[i]), int(self.clip_frames[i])
+        return {k: v[a:a + n] for k, v in self.arrays.items()}
+
+    def _on(self, device: torch.device | str, dtype: torch.dtype) -> dict[str, Tensor]:
+        key = (str(device), str(dtype))
+        if key not in self._torch:
+            t = {k: torch.as_tensor(v, dtype=dtype, device=device) for k, v in self.arrays.items()}
+            t["clip_start"] = torch.as_tensor(self.clip_start, device=device)
+            t["clip_frames"] = torch.as_tensor(self.clip_frames, device=device)
+            self._torch[key] = t
+        return self._torch[key]
+
+    def sample(self, clip_ids: Tensor, times: Tensor, *, device: torch.device | str | None = None,
+               dtype: torch.dtype = torch.float32) -> dict[str, Tensor]:
+        """Reference state of clips ``clip_ids (B,)`` at ``times (B,)`` seconds, interpolated between frames.
+
+        Times are clamped to each clip's span. Quaternions are slerped, angles interpolated along
+        the short way, everything else linearly. Besides the per-frame arrays the result holds
+        ``qpos (B, 76)`` and ``qvel (B, 75)`` in MuJoCo's free-joint convention (root linear
+        velocity in the world frame, root angular velocity in the pelvis frame) for
+        reference-state initialisation.
+        """
+        device = device if device is not None else clip_ids.device
+        t = self._on(device, dtype)
+        ids = clip_ids.to(device=device, dtype=torch.long)
+        if ids.numel() and (int(ids.min()) < 0 or int(ids.max()) >= self.num_clips):
+            raise LmaError(f"clip ids must be in [0, {self.num_clips}), got {int(ids.min())}..{int(ids.max())}")
+        frames = t["clip_frames"][ids]
+        x = (times.to(device=device, dtype=torch.float64) * self.fps).clamp(min=0.0)
+        x = torch.minimum(x, (frames - 1).to(torch.float64))
+        f0 = x.floor().long()
+        f1 = torch.minimum(f0 + 1, frames - 1)
+        u = (x - f0.to(torch.float64)).to(dtype)
+        g0, g1 = t["clip_start"][ids] + f0, t["clip_start"][ids] + f1
+        out: dict[str, Tensor] = {}
+        for k, v in self.arrays.items():
+            a, b = t[k][g0], t[k][g1]
+            w = u.reshape(-1, *([1] * (a.dim() - 1)))
+            if k in QUAT_ARRAYS:
+                out[k] = quat_slerp(a, b, w.expand(*a.shape[:-1], 1))
+            elif k in ANGLE_ARRAYS:
+                out[k] = wrap_angle(a + wrap_angle(b - a) * w)
+            else:
+                out[k] = a + (b - a) * w
+        root_q = out["body_rot"][:, 0]
+        out["root_rot"] = root_q
+        out["qpos"] = torch.cat([out["root_pos"], root_q, out["dof_pos"]], dim=-1)
+        ang_local = quat_rotate(quat_conj(root_q), out["body_ang_vel"][:, 0])
+        out["qvel"] = torch.cat([out["body_vel"][:, 0], ang_local, out["dof_vel"]], dim=-1)
+        return out
+
+    def save(self, path: str | Path, compressed: bool = True) -> Path:
+        """Write the library as one ``.npz`` (float32 frames, JSON strings, no pickle)."""
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        doc = {k: np.asarray(v, dtype=np.float32) for k, v in self.arrays.items()}
+        doc.update(format=np.array(FORMAT), format_version=np.array(FORMAT_VERSION, dtype=np.int64),
+                   fps=np.array(self.fps), clip_start=self.clip_start, clip_frames=self.clip_frames,
+                   names_json=np.array(json.dumps(self.names)), meta_json=np.array(json.dumps(self.meta, default=_json_default)))
+        with open(path, "wb") as fh:
+            (np.savez_compressed if compressed else np.savez)(fh, **doc)
+        return path
+
+    @classmethod
+    def load(cls, path: str | Path) -> "MotionLibrary":
+        """Read a library written by :meth:`save`; any other file gets a clear InputFileError."""
+        path = Path(path)
+        d = read_npz_dict(path)
+        if str(d.get("format", "")) != FORMAT:
+            raise InputFileError(path, "not a motion library (build one with `lma motion import ... --out lib.npz`)")
+        version = int(d["format_version"]) if "format_version" in d else -1
+        if version != FORMAT_VERSION:
+            raise InputFileError(path, f"motion library format version {version}; this version of lma reads {FORMAT_VERSION}: rebuild it")
+        try:
+            names = json.loads(str(d["names_json"]))
+            meta = json.loads(str(d["meta_json"]))
+            start, frames, fps = d["clip_start"].astype(np.int64), d["clip_frames"].astype(np.int64), float(d["fps"])
+            arrays = {k: d[k] for k in FRAME_ARRAYS}
+        except (KeyError, ValueError, TypeError) as e:
+            raise InputFileError(path, f"motion library is missing or has a malformed entry: {e}") from None
+        total = int(frames.sum()) if len(frames) else 0
+        for k, shape in FRAME_ARRAYS.items():
+            if arrays[k].shape != (total, *shape):
+                raise InputFileError(path, f"'{k}' has shape {arrays[k].shape}, expected {(total, *shape)}")
+            if not np.all(np.isfinite(arrays[k])):
+                raise InputFileError(path, f"'{k}' contains NaN or infinite values")
+        if len(names) != len(frames) or len(meta) != len(frames) or len(start) != len(frames):
+            raise InputFileError(path, "clip tables (names, meta, clip_start, clip_frames) disagree in length")
+        if len(frames) and (frames.min() < 1 or np.any(start != np.concatenate([[0], np.cumsum(frames)[:-1]]))):
+            raise InputFileError(path, "clip_start / clip_frames do not tile the frames")
+        return cls({k: v.astype(np.float32) for k, v in arrays.items()}, start, frames, fps, names, meta)
+
+
+def _json_default(o: Any) -> Any:
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    raise TypeError(f"not JSON-serialisable: {type(o).__name__}")
+
+
+def build_library(clips: Sequence[SmplClip], cfg: LibraryConfig | None = None) -> MotionLibrary:
+    """Resample every clip to ``cfg.fps`` and compute FK, velocities and hinge angles."""
+    cfg = cfg or LibraryConfig()
+    if not clips:
+        raise LmaError("no clips to build a motion library from")
+    names = [c.name for c in clips]
+    if len(set(names)) != len(names):
+        dup = sorted({n for n in names if names.count(n) > 1})
+        raise LmaError(f"clip names must be unique; repeated: {', '.join(dup[:5])}")
+    parts: dict[str, list[np.ndarray]] = {k: [] for k in FRAME_ARRAYS}
+    frames, meta = [], []
+    for c in clips:
+        rot, pos = resample(c, cfg.fps)
+        for k, v in frame_arrays(rot, pos, cfg.fps, cfg.smooth_frames).items():
+            parts[k].append(v)
+        frames.append(len(rot))
+        meta.append({**c.meta, "source": c.source, "warnings": list(c.warnings), "source_fps": c.fps})
+    frames_a = np.asarray(frames, dtype=np.int64)
+    start = np.concatenate([[0], np.cumsum(frames_a)[:-1]]).astype(np.int64)
+    arrays = {k: np.concatenate(v).astype(np.float32) for k, v in parts.items()}
+    arrays["local_rot"] = quat_normalize(torch.from_numpy(arrays["local_rot"])).numpy()
+    return MotionLibrary(arrays, start, frames_a, cfg.fps, names, meta)
+
+
+def relative_rotation_error(a: Tensor, b: Tensor) -> Tensor:
+    """Angle (rad) between rotation quaternions a and b: for tests and diagnostics."""
+    d = quat_mul(quat_conj(a), b)
+    return 2 * torch.atan2(d[..., 1:].norm(dim=-1), d[..., 0].abs())
