@@ -19,6 +19,7 @@ app = typer.Typer(
 app.add_typer(bench.app, name="bench")
 app.add_typer(check.app, name="check")
 # Sub-command modules register here, one line each:
+app.command("rally")(importlib.import_module("lma_core.cli.rally").rally)
 app.add_typer(importlib.import_module("lma_core.cli.train").app, name="train")
 app.add_typer(importlib.import_module("lma_core.cli.motion").app, name="motion")
 

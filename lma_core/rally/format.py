@@ -25,12 +25,16 @@ entry               shape           dtype    meaning
                                              row 0 = pelvis rest position above the floor origin
 ``betas``           (P, B)          float64  SMPL shape coefficients (zeros = mean shape)
 ``event_frame``     (E,)            int64    frame index of each event (ascending)
-``event_kind``      (E,)            <U16     ``hit``, ``bounce``, ``net``, ``out``, ``fall``, ...
+``event_kind``      (E,)            <U16     ``hit``, ``bounce``, ``net``, a fault (``FAULT_KINDS``),
+                                             ``timeout``, ``reset`` (bodies/ball jump to a new point)
 ``event_player``    (E,)            int64    player concerned (-1: none)
 ``event_pos``       (E, 3)          float64  ball position (fall: pelvis) at the event
 ``shot_target``     (S, 2)          float64  planned landing point p_ball* (x, y) of each shot
 ``shot_player``     (S,)            int64    player who was asked to play the shot
-``shot_landing``    (S, 3)          float64  where the ball really landed (NaN: it never did)
+``shot_landing``    (S, 3)          float64  where the ball landed (NaN: it never did)
+``shot_outcome``    (S,)            <U12     ``landed``; ``volleyed`` (the opponent hit it first:
+                                             shot_landing is the predicted landing); ``fault``
+                                             (net/out of play, no landing); ``not_played``
 ==================  ==============  =======  ===================================================
 
 ``meta`` holds: ``format`` (``"lma.rally"``), ``version`` (int), ``fps``, ``sport``, ``mode``
@@ -66,8 +70,10 @@ FORMAT_VERSION = 1
 OLDEST_READABLE_VERSION = 1
 """Files older than this cannot be read (no migration exists)."""
 
-FAULT_KINDS = ("net", "out", "fall", "double_bounce", "body", "miss", "too_high")
-"""Event kinds that end a point (the player named in the event is the one at fault)."""
+FAULT_KINDS = ("out", "own_side", "missed", "body", "wrong_player", "volley", "too_high", "out_of_play",
+               "stalled", "fall")
+"""Event kinds that end a point (the player named in the event is the one at fault; -1: both or
+nobody). The same names as the simulator's fault reasons (``lma_core.sim.events.REASONS``)."""
 
 _ZIP_DATE = (1980, 1, 1, 0, 0, 0)
 """Fixed zip-entry timestamp: identical Rallies give byte-identical files."""
@@ -120,12 +126,15 @@ class Shots:
     player: np.ndarray
     """(S,) int64 player asked to hit the shot."""
     landing: np.ndarray
-    """(S, 3) where the ball first landed after that player's hit; NaN if it never did."""
+    """(S, 3) where the ball first landed after that player's hit (predicted if volleyed); NaN if never."""
+    outcome: np.ndarray
+    """(S,) ``landed``, ``volleyed``, ``fault`` or ``not_played``."""
 
     @staticmethod
     def empty() -> "Shots":
         """No shot plan."""
-        return Shots(target=np.zeros((0, 2)), player=np.zeros(0, np.int64), landing=np.zeros((0, 3)))
+        return Shots(target=np.zeros((0, 2)), player=np.zeros(0, np.int64), landing=np.zeros((0, 3)),
+                     outcome=np.zeros(0, "<U12"))
 
     def __len__(self) -> int:
         return int(self.target.shape[0])
@@ -201,7 +210,7 @@ class Rally:
         out.update(event_frame=self.events.frame, event_kind=self.events.kind,
                    event_player=self.events.player, event_pos=self.events.pos,
                    shot_target=self.shots.target, shot_player=self.shots.player,
-                   shot_landing=self.shots.landing)
+                   shot_landing=self.shots.landing, shot_outcome=self.shots.outcome)
         return out
 
     def save(self, path: str | Path) -> Path:
@@ -231,7 +240,7 @@ class Rally:
                 events=Events(frame=data["event_frame"].astype(np.int64), kind=data["event_kind"].astype("<U16"),
                               player=data["event_player"].astype(np.int64), pos=data["event_pos"].astype(np.float64)),
                 shots=Shots(target=data["shot_target"].astype(np.float64), player=data["shot_player"].astype(np.int64),
-                            landing=data["shot_landing"].astype(np.float64)),
+                            landing=data["shot_landing"].astype(np.float64), outcome=data["shot_outcome"].astype("<U12")),
                 meta=meta,
             )
         except KeyError as e:
@@ -264,11 +273,11 @@ class Rally:
 
         return write_usd(self, path, fps=fps, smpl_model=smpl_model)
 
-    def to_bvh(self, directory: str | Path, *, fps: float | None = None) -> list[Path]:
-        """Write one BVH per player (SMPL skeleton): :func:`lma_core.export.bvh.write_bvh`."""
+    def to_bvh(self, directory: str | Path, *, fps: float | None = None, stem: str = "player") -> list[Path]:
+        """Write ``<stem>0.bvh``, ``<stem>1.bvh`` (SMPL skeleton): :func:`lma_core.export.bvh.write_bvh`."""
         from lma_core.export.bvh import write_bvh
 
-        return write_bvh(self, directory, fps=fps)
+        return write_bvh(self, directory, fps=fps, stem=stem)
 
     def preview(self, path: str | Path) -> Path:
         """Write a PNG overview (top view of the ball path, events, stick figures)."""
@@ -299,8 +308,9 @@ def _shape_problem(r: Rally) -> str | None:
     if e and (r.events.frame.min() < 0 or r.events.frame.max() >= max(t, 1)):
         return f"event frames must lie in [0, {t}), found {r.events.frame.min()}..{r.events.frame.max()}"
     s = len(r.shots.target)
-    if r.shots.target.shape != (s, 2) or r.shots.player.shape != (s,) or r.shots.landing.shape != (s, 3):
-        return "shot_target (S, 2), shot_player (S,) and shot_landing (S, 3) disagree"
+    sh = r.shots
+    if sh.target.shape != (s, 2) or sh.player.shape != (s,) or sh.landing.shape != (s, 3) or sh.outcome.shape != (s,):
+        return "shot_target (S, 2), shot_player (S,), shot_landing (S, 3) and shot_outcome (S,) disagree"
     return None
 
 

@@ -42,7 +42,7 @@ class KinematicBodyConfig:
     """Extra crouch per metre the racket is below ``low_ball_height`` (m/m)."""
     low_ball_height: float = 1.0
     """Racket height below which the body crouches further (m above the floor)."""
-    max_crouch: float = 0.25
+    max_crouch: float = 0.38
     """Largest total crouch (m)."""
     racket_forward: float = 0.35
     """Where the racket sits relative to the pelvis, along the facing direction (m)."""
@@ -52,7 +52,7 @@ class KinematicBodyConfig:
     """Gaussian smoothing of the pelvis path (s): the body glides rather than jitters."""
     reach_fraction: float = 0.96
     """The arm extends to at most this fraction of its length; beyond, the pelvis is pulled along."""
-    reach_passes: int = 3
+    reach_passes: int = 8
     """Passes of pulling the pelvis towards an out-of-reach racket."""
     twist_gain: float = 0.6
     """Spine twist (rad) per radian of the racket's bearing from the facing direction."""
@@ -60,6 +60,8 @@ class KinematicBodyConfig:
     """Largest total spine twist (rad), spread over Torso, Spine and Chest."""
     lean: float = 0.12
     """Forward lean of the torso (rad)."""
+    max_lean: float = 1.0
+    """Largest forward lean (rad), used to reach a racket too low for the crouch alone."""
     stance_width: float = 0.12
     """Feet this much wider apart than the hips at rest (m, total)."""
     step_threshold: float = 0.18
@@ -199,21 +201,27 @@ def pose_body(racket_pos: np.ndarray, racket_quat: np.ndarray, ball_pos: np.ndar
     reach = cfg.reach_fraction * float(off[arm[1]].norm() + off[arm[2]].norm())
     nominal_bearing = np.arctan2(-cfg.racket_right, cfg.racket_forward)
     lowest = standing - cfg.max_crouch
+    torso = float(rest[arm[0], 2])  # shoulder height above the pelvis: the lever of a forward lean
+    lean = np.full(T, cfg.lean)
     for _ in range(max(cfg.reach_passes, 1)):
         rel = wrist_target.numpy()[:, :2] - root[:, :2]
         bearing = np.arctan2(rel @ left[:2], rel @ fwd[:2]) - nominal_bearing
         twist = np.clip(cfg.twist_gain * bearing, -cfg.max_twist, cfg.max_twist)
         for name in ("Torso", "Spine", "Chest"):
-            local[:, _J[name]] = quat_mul(quat_about_axis(_t(twist / 3), 2), quat_about_axis(torch.full((T,), cfg.lean / 3, dtype=torch.float64), 1))
+            local[:, _J[name]] = quat_mul(quat_about_axis(_t(twist / 3), 2), quat_about_axis(_t(lean / 3), 1))
         pos, glob = forward_kinematics(local, _t(root), off)
         to_t = (wrist_target - pos[:, arm[0]]).numpy()
         dist = np.linalg.norm(to_t, axis=1, keepdims=True)
         shift = np.maximum(dist - reach, 0.0) * to_t / np.maximum(dist, 1e-9)
-        if shift.any():  # pull the pelvis along (never up: the feet must stay on the floor)
-            shift[:, 2] = np.minimum(shift[:, 2], 0.0)
-            root = root + _smooth(shift, cfg.follow_sigma * fps / 2) + shift * 0.5
-            root[:, 2] = np.maximum(root[:, 2], lowest)
-            root[:, 0] = facing * np.minimum(facing * root[:, 0], -net_distance)
+        if not shift.any():
+            break
+        # out of reach: step towards the racket, crouch for a low one, then bend forward
+        # (never up: the feet stay on the floor)
+        root[:, :2] += shift[:, :2]
+        z = root[:, 2] + np.minimum(shift[:, 2], 0.0)
+        root[:, 2] = np.maximum(z, lowest)
+        lean = np.clip(lean + (root[:, 2] - z) / torso, cfg.lean, cfg.max_lean)
+        root[:, 0] = facing * np.minimum(facing * root[:, 0], -net_distance)
     pos, glob = forward_kinematics(local, _t(root), off)
 
     # right arm: IK to the wrist target, then the hand takes the racket's orientation

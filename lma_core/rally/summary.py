@@ -44,7 +44,8 @@ def summarize(rally: "Rally") -> dict[str, Any]:
     shots = [
         {"target": [float(x) for x in rally.shots.target[k]], "player": int(rally.shots.player[k]),
          "landing": None if np.isnan(rally.shots.landing[k, 0]) else [round(float(x), 4) for x in rally.shots.landing[k]],
-         "error_m": None if np.isnan(errors[k]) else round(float(errors[k]), 4)}
+         "error_m": None if np.isnan(errors[k]) else round(float(errors[k]), 4),
+         "outcome": str(rally.shots.outcome[k])}
         for k in range(len(rally.shots))
     ]
     landed = errors[~np.isnan(errors)]
@@ -96,6 +97,8 @@ def format_summary(s: dict[str, Any]) -> str:
         lines.append(f"shot plan: {s['shots_landed']}/{len(s['shots'])} landed, mean landing error "
                      + ("n/a" if s["mean_landing_error_m"] is None else f"{s['mean_landing_error_m'] * 100:.1f} cm"))
         for k, sh in enumerate(s["shots"]):
-            err = "missed" if sh["error_m"] is None else f"{sh['error_m'] * 100:.1f} cm"
+            err = sh["outcome"].replace("_", " ") if sh["error_m"] is None else f"{sh['error_m'] * 100:.1f} cm"
+            if sh["outcome"] == "volleyed" and sh["error_m"] is not None:
+                err += " (volleyed by the opponent: predicted landing)"
             lines.append(f"  shot {k}: P{sh['player']} -> ({sh['target'][0]:+.2f}, {sh['target'][1]:+.2f}): {err}")
     return "\n".join(lines)

@@ -97,7 +97,8 @@ def make_rally(num_frames: int = 40, seed: int = 0, sport: str = "table_tennis",
         (num_frames - 5, "hit", 1, ball_pos[-5]), (num_frames - 1, "out", 1, ball_pos[-1]),
     ])
     shots = Shots(target=np.array([[0.8, 0.2], [-0.9, -0.3]]), player=np.array([0, 1]),
-                  landing=np.array([[0.75, 0.25, 0.78], [np.nan, np.nan, np.nan]]))
+                  landing=np.array([[0.75, 0.25, 0.78], [np.nan, np.nan, np.nan]]),
+                  outcome=np.array(["landed", "fault"]))
     return Rally(root_pos=root_pos, local_quat=local, body_pos=body_pos, body_quat=body_quat,
                  ball_pos=ball_pos, ball_quat=ball_quat, racket_pos=racket_pos, racket_quat=racket_quat,
                  offsets=offsets, betas=np.zeros((2, 10)), events=events, shots=shots,

@@ -1,0 +1,101 @@
+"""``lma rally``: generate a two-player rally and write USD + Rally npz + BVH + PNG preview.
+
+Also ``lma bench rally`` (registered in ``lma_core.cli.bench``): generation and export timings.
+Heavy packages (torch, mujoco, pxr) are imported only when a command runs.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from lma_core.cli.common import print_json, user_errors
+
+
+def rally(
+    sport: str = typer.Option("table_tennis", help="table_tennis, tennis, or a sport preset file."),
+    seconds: Optional[float] = typer.Option(None, help="Rally length in seconds (default: presets/rally.toml, 10 s; with --shots: until the plan is played)."),
+    seed: int = typer.Option(0, help="Random seed: same inputs and seed give the same rally."),
+    out: Path = typer.Option(Path("rally.usd"), help="USD file to write (.usd/.usdc binary, .usda text); the .npz, .png and BVH files go beside it."),
+    shots: Optional[str] = typer.Option(None, help='Shot plan: landing targets "x,y;x,y;..." in metres (net at x = 0), optionally "player:x,y".'),
+    hits: Optional[int] = typer.Option(None, help="Stop after this many racket hits (instead of a fixed length)."),
+    mode: str = typer.Option("rally", help="rally (cooperative) or match (competitive points)."),
+    fps: Optional[float] = typer.Option(None, help="Frame rate of the USD and BVH files (24, 25, 30, 60, ...; default 30)."),
+    method: Optional[str] = typer.Option(None, help="Player method for both seats (see `lma rally --list-methods`)."),
+    checkpoint: Optional[list[Path]] = typer.Option(None, help="Checkpoint of a trained player (give twice for two different players)."),
+    preset: Optional[str] = typer.Option(None, help="Rally preset (default presets/rally.toml)."),
+    set_: Optional[list[str]] = typer.Option(None, "--set", help="Override a rally preset value, e.g. --set kinematic_body.crouch=0.1."),
+    smpl_model: Optional[Path] = typer.Option(None, help="Your SMPL model file (.pkl/.npz): skin the real SMPL mesh instead of the proxy body."),
+    preview: bool = typer.Option(True, help="Write a PNG preview beside the USD."),
+    bvh: bool = typer.Option(True, help="Write one BVH per player beside the USD."),
+    as_json: bool = typer.Option(False, "--json", help="Print the summary as JSON."),
+    list_methods: bool = typer.Option(False, "--list-methods", help="List the player methods and exit."),
+) -> None:
+    """Generate a physically simulated rally and export it (USD, Rally npz, BVH, PNG)."""
+    with user_errors():
+        from lma_core.api import generate_rally, load_rally_config, player_methods
+        from lma_core.rally.summary import format_summary
+
+        if list_methods:
+            for name, desc in player_methods().items():
+                typer.echo(f"{name}: {desc}")
+            return
+        cfg = load_rally_config(preset, set_)
+        t0 = time.perf_counter()
+        progress = None if as_json else _ProgressBar()
+        r = generate_rally(sport, preset=preset, overrides=set_, seconds=seconds, shots=hits, seed=seed, mode=mode,
+                           method=method, checkpoints=checkpoint or None, shot_plan=shots,
+                           progress=None if progress is None else progress.update_to)
+        if progress is not None:
+            progress.close()
+        t_gen = time.perf_counter() - t0
+        out = Path(out)
+        written = {"usd": str(r.to_usd(out, fps=fps or cfg.fps, smpl_model=smpl_model)),
+                   "rally": str(r.save(out.with_suffix(".npz")))}
+        if preview and cfg.preview:
+            written["preview"] = str(r.preview(out.with_suffix(".png")))
+        if bvh and cfg.bvh:
+            written["bvh"] = [str(p) for p in r.to_bvh(out.parent, fps=fps or cfg.fps, stem=f"{out.stem}_player")]
+        s = r.summary()
+        if as_json:
+            print_json({**s, "files": written, "generation_s": round(t_gen, 3)})
+            return
+        typer.echo(format_summary(s))
+        typer.echo(f"generated in {t_gen:.2f} s; wrote " + ", ".join(
+            v if isinstance(v, str) else ", ".join(v) for v in written.values()))
+
+
+class _ProgressBar:
+    """tqdm on stderr, fed by generate_rally's ``progress(step, total)`` callback."""
+
+    def __init__(self) -> None:
+        self.bar = None
+
+    def update_to(self, step: int, total: int) -> None:
+        from tqdm import tqdm
+
+        if self.bar is None:
+            self.bar = tqdm(total=total, unit="frame", desc="simulating", leave=False, disable=None)
+        self.bar.total = total
+        self.bar.update(step - self.bar.n)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
+def bench_rally(
+    seconds: float = typer.Option(10.0, help="Rally length to time (s)."),
+    threads: int = typer.Option(2, help="torch / MuJoCo threads (the target is stated for 2 cores)."),
+    repeats: int = typer.Option(3, help="Timed repeats (the best is reported, after one warm-up)."),
+    networks: bool = typer.Option(True, help="Also time random-weight policy networks (cpu and paper sizes) driving two simulated humanoids."),
+    as_json: bool = typer.Option(True, "--json/--no-json", help="JSON output (always on; kept for symmetry with other benches)."),
+) -> None:
+    """Time a 10-second two-player rally (generation) and its USD/BVH/npz/PNG export."""
+    with user_errors():
+        from lma_core.rally.bench import run_bench
+
+        print_json(run_bench(seconds=seconds, threads=threads, repeats=repeats, networks=networks))

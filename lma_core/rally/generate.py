@@ -1,0 +1,342 @@
+"""Generate a Rally: two players in one simulated world, recorded at the 30 Hz control rate.
+
+    players (scripted or trained) -> SportVecEnv (1 world, 2 players) -> per-frame record
+    -> events + shot-plan bookkeeping -> bodies (simulated: from the physics; scripted: posed
+    kinematically around the racket) -> Rally
+
+Shot plans: while a player has a planned shot still to play, its p_ball* is held at that
+shot's target (set before every step, so neither resets nor the opponent's faults lose it); its
+next racket hit is the planned shot, and the first landing after it is where the shot went.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Literal, Sequence
+
+import numpy as np
+import torch
+
+from lma_core.config.loader import load_preset, resolve_preset_path, to_dict
+from lma_core.errors import ConfigError, SimulationError
+from lma_core.rally.bench import BenchConfig
+from lma_core.rally.format import Events, Rally, Shots
+from lma_core.rally.kinematic_body import KinematicBodyConfig, pose_body
+from lma_core.rally.players import Player, file_sha256, load_player
+from lma_core.rally.shots import ShotPlan, check_plan, parse_shots, plan_from
+from lma_core.sim.ball import predict_landing
+from lma_core.sim.humanoid import rest_pelvis_height
+from lma_core.sim.sport import SportPreset, load_sport
+from lma_core.skeleton.fk import dof_to_local_quat
+from lma_core.skeleton.smpl import NEUTRAL_OFFSETS_ZUP_BODY
+
+Mode = Literal["rally", "match"]
+
+
+@dataclass(frozen=True, kw_only=True)
+class SportPlayers:
+    """Default players of one sport (``[players.<sport>]`` in presets/rally.toml)."""
+
+    method: str = "scripted"
+    """Player method of both seats (``lma_core.rally.players.player_methods()``)."""
+    checkpoints: tuple[str, ...] = ()
+    """Checkpoint per seat (one entry: both seats), relative to the repository root."""
+    note: str = "no trained preset shipped yet"
+    """Shown next to the players in summaries (why these players are the default)."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class RallyConfig:
+    """Rally generation and export defaults (presets/rally.toml)."""
+
+    seconds: float = 10.0
+    """Length of a rally when neither seconds nor a shot plan is given (s)."""
+    max_seconds: float = 120.0
+    """Longest rally generated for a shot plan or a shot count (s)."""
+    tail_seconds: float = 1.0
+    """Keep simulating this long after the last planned shot landed (s)."""
+    fps: float = 30.0
+    """Frame rate of exported USD/BVH (the Rally itself is always recorded at 30 Hz)."""
+    num_threads: int = 1
+    """MuJoCo threads (one world: more threads do not help)."""
+    preview: bool = True
+    """``lma rally`` writes a PNG preview beside the USD."""
+    bvh: bool = True
+    """``lma rally`` writes one BVH per player beside the USD."""
+    kinematic_body: KinematicBodyConfig = field(default_factory=KinematicBodyConfig)
+    """How scripted players' bodies are posed."""
+    players: dict[str, SportPlayers] = field(default_factory=lambda: {"table_tennis": SportPlayers(),
+                                                                      "tennis": SportPlayers()})
+    """Default players per sport."""
+    bench: BenchConfig = field(default_factory=BenchConfig)
+    """Network sizes for ``lma bench rally`` that no training preset holds yet."""
+
+    def __post_init__(self) -> None:
+        if self.seconds <= 0 or self.max_seconds <= 0 or self.tail_seconds < 0:
+            raise ValueError("seconds and max_seconds must be positive, tail_seconds not negative")
+
+
+def load_rally_config(preset: str | Path | None = None, overrides: list[str] | None = None) -> RallyConfig:
+    """presets/rally.toml (or another rally preset) with ``a.b=value`` overrides."""
+    return load_preset(preset or "rally", RallyConfig, overrides)
+
+
+def _software() -> dict[str, str]:
+    import importlib.metadata as md
+
+    out = {}
+    for pkg in ("lma", "numpy", "torch", "mujoco"):
+        try:
+            out[pkg] = md.version(pkg)
+        except md.PackageNotFoundError:
+            out[pkg] = "unknown"
+    return out
+
+
+def _resolve_players(cfg: RallyConfig, sport: SportPreset, method: str | None, checkpoints: Any,
+                     players: Sequence[Player | str] | None) -> tuple[list[Player], list[dict[str, Any]]]:
+    """Two Player objects and their metadata, from explicit players, a method, or the defaults."""
+    defaults = cfg.players.get(sport.sport, SportPlayers())
+    is_default = players is None and method is None and checkpoints is None
+    if players is not None:
+        if len(players) != 2:
+            raise ConfigError("generate_rally", "players", f"expected 2 players, found {len(players)}")
+        specs = list(players)
+        ckpts: list[Any] = [None, None]
+    else:
+        m = method or defaults.method
+        specs = [m, m]
+        raw = defaults.checkpoints if checkpoints is None and method is None else checkpoints
+        if raw is None or raw == ():
+            ckpts = [None, None]
+        elif isinstance(raw, (str, Path)):
+            ckpts = [raw, raw]
+        else:
+            raw = list(raw)
+            if len(raw) not in (1, 2):
+                raise ConfigError("generate_rally", "checkpoints", f"expected 1 or 2 checkpoints, found {len(raw)}")
+            ckpts = raw * 2 if len(raw) == 1 else raw
+        if is_default:
+            root = resolve_preset_path("rally").parents[1]
+            ckpts = [None if c is None else str(root / c) for c in ckpts]
+    out, meta = [], []
+    for seat, (spec, ckpt) in enumerate(zip(specs, ckpts)):
+        player = load_player(spec, preset=sport, seat=seat, checkpoint=ckpt) if isinstance(spec, str) else spec
+        info = {"name": player.name, "method": spec if isinstance(spec, str) else type(spec).__name__,
+                "kind": "scripted" if player.body == "kinematic" else "trained", "body": player.body,
+                "checkpoint": None if ckpt is None else str(ckpt),
+                "checkpoint_sha256": None if ckpt is None else file_sha256(ckpt)}
+        if is_default and defaults.note:
+            info["note"] = defaults.note
+        if player.body == "kinematic":
+            info["note"] = "; ".join(x for x in (info.get("note"), "kinematic body, no simulated humanoid") if x)
+        out.append(player)
+        meta.append(info)
+    if out[0].body != out[1].body:
+        raise ConfigError("generate_rally", "players", "both players must be scripted or both simulated (one scene)")
+    return out, meta
+
+
+def _as_plan(shot_plan: Any) -> ShotPlan | None:
+    if shot_plan is None:
+        return None
+    if isinstance(shot_plan, ShotPlan):
+        return shot_plan
+    if isinstance(shot_plan, str):
+        return parse_shots(shot_plan, source="shot_plan")
+    return plan_from(shot_plan)
+
+
+class _Recorder:
+    """Per-frame buffers and events of the one simulated world."""
+
+    def __init__(self, env: Any):
+        self.env, self.ix = env, env.index
+        self.kinematic = env.kinematic
+        self.frames: dict[str, list[np.ndarray]] = {k: [] for k in (
+            "ball_pos", "ball_quat", "racket_pos", "racket_quat", "qpos", "body_pos", "body_quat")}
+        self.events: list[tuple[int, str, int, np.ndarray]] = []
+
+    def frame(self) -> None:
+        st = self.env.backend.state()
+        qpos = st.qpos[0].detach().cpu().numpy().astype(np.float64)
+        bq = self.ix.ball_qpos
+        self.frames["ball_pos"].append(qpos[bq][:3].copy())
+        self.frames["ball_quat"].append(qpos[bq][3:7].copy())
+        self.frames["racket_pos"].append(st.racket_pos[0].detach().cpu().numpy().astype(np.float64))
+        self.frames["racket_quat"].append(st.racket_quat[0].detach().cpu().numpy().astype(np.float64))
+        self.frames["qpos"].append(qpos)
+        if not self.kinematic:
+            self.frames["body_pos"].append(st.body_pos[0].detach().cpu().numpy().astype(np.float64))
+            self.frames["body_quat"].append(st.body_quat[0].detach().cpu().numpy().astype(np.float64))
+
+    def step_events(self, f: int, info: dict[str, Any], ball_pos: np.ndarray) -> None:
+        ev = info["events"]
+        for p in range(2):
+            if bool(ev.hit[0, p]):
+                self.events.append((f, "hit", p, ev.hit_pos[0, p].cpu().numpy()))
+        for half in range(2):
+            if bool(ev.landed[0, half]):
+                self.events.append((f, "bounce", half, ev.land_pos[0].cpu().numpy()))
+        if bool(ev.net[0]):
+            self.events.append((f, "net", -1, ball_pos))
+        if bool(info["done"][0]):
+            from lma_core.sim.events import REASONS
+
+            winner = int(info["winner"][0])
+            reason = REASONS[int(info["reason"][0])]
+            if winner >= 0 or reason != "none":
+                self.events.append((f, reason, 1 - winner if winner >= 0 else -1, ball_pos))
+            else:
+                self.events.append((f, "timeout", -1, ball_pos))
+            self.events.append((f, "reset", -1, ball_pos))
+
+
+def generate_rally(sport: str | Path = "table_tennis", *, preset: str | Path | None = None,
+                   checkpoints: str | Path | Sequence[str | Path] | None = None, method: str | None = None,
+                   seconds: float | None = None, shots: int | None = None, seed: int = 0, mode: Mode = "rally",
+                   players: Sequence[Player | str] | None = None, shot_plan: Any = None,
+                   overrides: list[str] | None = None, sport_overrides: list[str] | None = None,
+                   progress: Callable[[int, int], None] | None = None) -> Rally:
+    """Simulate a two-player rally and return it as a :class:`Rally` (see ``lma_core.api``).
+
+    ``progress(step, max_steps)`` is called after every control step (progress bars).
+    """
+    if mode not in ("rally", "match"):
+        raise ConfigError("generate_rally", "mode", f"expected 'rally' or 'match', found {mode!r}")
+    cfg = load_rally_config(preset, overrides)
+    sp = load_sport(sport, sport_overrides)
+    plan = _as_plan(shot_plan)
+    if plan is not None:
+        check_plan(plan, sp.scene.length, sp.scene.width)
+    if shots is not None and shots < 1:
+        raise ConfigError("generate_rally", "shots", f"expected a positive number of hits, found {shots}")
+    if seconds is not None and not (0 < seconds <= cfg.max_seconds):
+        raise ConfigError("generate_rally", "seconds", f"expected 0 < seconds <= {cfg.max_seconds:g}, found {seconds:g}")
+    pls, player_meta = _resolve_players(cfg, sp, method, checkpoints, players)
+
+    from lma_core.sim.vec_env import SportVecEnv
+
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(seed)
+        env = SportVecEnv(sp, num_worlds=1, num_players=2, mode=mode, seed=seed,
+                          players="kinematic_racket" if pls[0].body == "kinematic" else "humanoid",
+                          num_threads=cfg.num_threads)
+        try:
+            rec, shot_out = _run(env, pls, cfg, plan, seconds, shots, seed, progress)
+        finally:
+            env.close()
+    return _assemble(rec, sp, cfg, pls, player_meta, plan, shot_out, mode, seed,
+                     sport=str(sport), preset=str(preset or "rally"), method=method, unstable=env.unstable_resets)
+
+
+def _run(env: Any, pls: list[Player], cfg: RallyConfig, plan: ShotPlan | None, seconds: float | None,
+         shots: int | None, seed: int, progress: Callable[[int, int], None] | None):
+    fps = 1.0 / env.dt
+    limit = seconds if seconds is not None else (cfg.max_seconds if (plan is not None or shots) else cfg.seconds)
+    max_steps = int(round(limit * fps))
+    obs = env.reset(seed=seed)
+    for seat, p in enumerate(pls):
+        p.bind(env, seat)
+    rec = _Recorder(env)
+    rec.frame()
+    n_shots = 0 if plan is None else len(plan)
+    landing = np.full((n_shots, 3), np.nan)
+    outcome = np.array(["not_played"] * n_shots, dtype="<U12")
+    queue = [[k for k in range(n_shots) if plan.players[k] == s] for s in (0, 1)]
+    flying: int | None = None  # planned shot hit, landing not yet seen
+    resolved_at: int | None = None
+    tail_from: int | None = None
+    hits_total = 0
+    for step in range(max_steps):
+        for s in (0, 1):
+            if queue[s]:
+                xy = torch.as_tensor(plan.targets[queue[s][0]], dtype=torch.float32)
+                if not torch.allclose(env.ball_target[0, s, :2], xy):
+                    env.set_ball_target([0], s, xy)
+                    obs = env._observe()  # p_ball* is part of s_g: the players must see the new target
+        actions = torch.stack([p.act({k: v[:, s] for k, v in obs.items()}) for s, p in enumerate(pls)], dim=1)
+        before = env.backend.state()
+        pre_pos, pre_vel = before.ball_pos.clone(), before.ball_vel.clone()
+        obs, _, _, _, info = env.step(actions)
+        if bool(info["unstable"].any()):
+            raise SimulationError(f"the simulation went unstable at t = {(step + 1) / fps:.2f} s (seed {seed})")
+        f = step + 1
+        ev = info["events"]
+        ball_now = env.backend.state().qpos[0, env.index.ball_qpos][:3].cpu().numpy().astype(np.float64)
+        if flying is not None and bool(ev.landed[0].any()):
+            landing[flying], outcome[flying] = ev.land_pos[0].cpu().numpy(), "landed"
+            flying = None
+        for s in (0, 1):
+            if bool(ev.hit[0, s]):
+                hits_total += 1
+                if flying is not None and s != plan.players[flying]:  # taken out of the air
+                    landing[flying] = predict_landing(env.court, pre_pos.to(torch.float32), pre_vel.to(torch.float32))[0].numpy()
+                    outcome[flying] = "volleyed"
+                flying = None
+                if queue[s]:
+                    flying = queue[s].pop(0)
+                    outcome[flying] = "fault"  # until it lands
+        if flying is not None and bool(info["done"][0]):
+            flying = None  # the point ended before the planned shot landed (net, out of play)
+        rec.step_events(f, info, ball_now)
+        rec.frame()
+        if progress is not None:
+            progress(f, max_steps)
+        if plan is not None and resolved_at is None and not queue[0] and not queue[1] and flying is None:
+            resolved_at = f
+        if seconds is None and (plan is not None or shots is not None):
+            if (plan is None or resolved_at is not None) and (shots is None or hits_total >= shots):
+                tail_from = f if tail_from is None else tail_from
+                if f - tail_from >= cfg.tail_seconds * fps:
+                    break
+    return rec, (landing, outcome)
+
+
+def _assemble(rec: _Recorder, sp: SportPreset, cfg: RallyConfig, pls: list[Player], player_meta: list[dict[str, Any]],
+              plan: ShotPlan | None, shot_out: tuple[np.ndarray, np.ndarray], mode: str, seed: int, *, sport: str, preset: str,
+              method: str | None, unstable: int) -> Rally:
+    fr = {k: np.array(v) for k, v in rec.frames.items() if v}
+    T = fr["ball_pos"].shape[0]
+    fps = 1.0 / rec.env.dt
+    offsets = np.repeat(NEUTRAL_OFFSETS_ZUP_BODY[None], 2, axis=0).copy()
+    height = rest_pelvis_height(NEUTRAL_OFFSETS_ZUP_BODY, sp.humanoid.start_clearance)
+    offsets[:, 0] = (0.0, 0.0, height)
+    if rec.kinematic:
+        kb = dataclasses.replace(cfg.kinematic_body, clearance=sp.humanoid.start_clearance)
+        net_distance = sp.scene.length / 2 + (0.2 if sp.scene.kind == "table" else 0.5)
+        parts = [pose_body(fr["racket_pos"][:, p], fr["racket_quat"][:, p], fr["ball_pos"], offsets[p],
+                           1.0 if p == 0 else -1.0, sp.scene.racket.head_distance, fps, net_distance, kb)
+                 for p in range(2)]
+        root_pos = np.stack([q["root_pos"] for q in parts], 1)
+        local_quat = np.stack([q["local_quat"] for q in parts], 1)
+        body_pos = np.stack([q["body_pos"] for q in parts], 1)
+        body_quat = np.stack([q["body_quat"] for q in parts], 1)
+        for p in range(2):
+            gap = parts[p]["racket_gap"]
+            player_meta[p]["racket_gap_max_m"] = round(float(gap.max()), 5)
+            player_meta[p]["racket_gap_mean_m"] = round(float(gap.mean()), 5)
+    else:
+        qpos = fr["qpos"]
+        root_pos = np.stack([qpos[:, pl.qpos][:, :3] for pl in rec.ix.players], 1)
+        root_q = np.stack([qpos[:, pl.qpos][:, 3:7] for pl in rec.ix.players], 1)
+        dof = torch.from_numpy(np.stack([qpos[:, pl.qpos][:, 7:] for pl in rec.ix.players], 1))
+        local_quat = np.concatenate([root_q[:, :, None], dof_to_local_quat(dof).numpy()], axis=2)
+        body_pos, body_quat = fr["body_pos"], fr["body_quat"]
+    shots = Shots.empty() if plan is None else Shots(target=plan.targets, player=plan.players,
+                                                      landing=shot_out[0], outcome=shot_out[1])
+    meta = {
+        "sport": sp.sport, "sport_preset": sport, "mode": mode, "preset": preset,
+        "method": method or player_meta[0]["method"], "seed": seed, "fps": fps,
+        "players": player_meta, "software": _software(), "scene": to_dict(sp.scene),
+        "body": "kinematic" if rec.kinematic else "simulated", "unstable_resets": unstable,
+        "notes": "Scripted players drive free rackets; their bodies are posed kinematically around "
+                 "the racket (no physics)." if rec.kinematic else "",
+    }
+    return Rally(root_pos=root_pos, local_quat=local_quat, body_pos=body_pos, body_quat=body_quat,
+                 ball_pos=fr["ball_pos"], ball_quat=fr["ball_quat"], racket_pos=fr["racket_pos"],
+                 racket_quat=fr["racket_quat"], offsets=offsets, betas=np.zeros((2, 10)),
+                 events=Events.from_list(rec.events), shots=shots, meta=meta)
+

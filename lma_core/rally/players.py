@@ -1,0 +1,140 @@
+"""Who plays: the ``Player`` protocol and the registry of player methods (scripted now, trained later).
+
+A player occupies one seat (0: x < 0, facing +x; 1: x > 0, facing -x) of a two-player
+``SportVecEnv`` and turns observations into actions::
+
+    class Player(Protocol):
+        name: str                      # shown in summaries and metadata
+        body: "kinematic" | "simulated"
+        def bind(self, env, seat): ... # called once before the rally starts
+        def act(self, obs) -> action   # obs: {"s_t", "s_g", "s_mi"} of this seat, (N, dim) each
+
+``act`` returns ``(N, 69)`` PD-target actions for a simulated humanoid, or ``(N, 13)`` racket
+pose+velocity for a kinematic (scripted) racket. Both seats must share one body kind (one scene).
+
+How the learning stages plug in: a method name maps to a loader
+``loader(checkpoint: Path | None, *, preset: SportPreset, seat: int, device: str) -> Player``.
+Register it at run time with :func:`register_player`, or add one line to ``_BUILTIN`` as
+``"method": ("package.module:function", "description")``: the module is imported only when that
+method is used, so ``lma_core.train``/``models`` never need to import ``lma_core.rally``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Literal, Protocol, runtime_checkable
+
+import torch
+from torch import Tensor
+
+from lma_core.errors import ConfigError, InputFileError
+
+Body = Literal["kinematic", "simulated"]
+
+
+@runtime_checkable
+class Player(Protocol):
+    """A policy for one seat (see the module docstring)."""
+
+    name: str
+    body: Body
+
+    def bind(self, env: Any, seat: int) -> None:
+        """Remember the environment and seat (scripted players read the ball from it)."""
+        ...
+
+    def act(self, obs: dict[str, Tensor]) -> Tensor:
+        """Action ``(N, action_dim)`` for this seat from its observations ``(N, dim)``."""
+        ...
+
+
+PlayerLoader = Callable[..., Player]
+
+
+@dataclass
+class ScriptedRacketPlayer:
+    """Adapter from :class:`lma_core.sim.scripted.ScriptedPlayer` to :class:`Player`.
+
+    The scripted racket reads the true ball state and its p_ball* from the bound environment
+    (it is a stand-in for a trained policy, not a learner), so ``obs`` is not used.
+    """
+
+    preset: Any
+    seat: int = 0
+    name: str = "scripted"
+    body: Body = "kinematic"
+    _env: Any = field(default=None, repr=False)
+    _impl: Any = field(default=None, repr=False)
+
+    def bind(self, env: Any, seat: int) -> None:
+        """Create the scripted racket for ``seat`` of ``env``."""
+        from lma_core.sim.scripted import ScriptedPlayer
+
+        self._env, self.seat = env, seat
+        self._impl = ScriptedPlayer(env.preset, seat)
+
+    def act(self, obs: dict[str, Tensor]) -> Tensor:
+        """Racket pose and velocity ``(N, 13)`` toward the env's current p_ball* for this seat."""
+        from lma_core.sim.scripted import ball_spin
+
+        env = self._env
+        st = env.backend.state()
+        spin = ball_spin(st, env.index.ball_qpos, env.index.ball_qvel)
+        return self._impl.act(st, env.ball_target[:, self.seat], spin).to(torch.float32)
+
+
+def _load_scripted(checkpoint: Path | None, *, preset: Any, seat: int, device: str = "cpu") -> Player:
+    if checkpoint is not None:
+        raise ConfigError("players", "checkpoints", "the scripted player takes no checkpoint")
+    return ScriptedRacketPlayer(preset=preset, seat=seat)
+
+
+_BUILTIN: dict[str, tuple[str | PlayerLoader, str]] = {
+    "scripted": (_load_scripted, "scripted racket aimed at p_ball* (no learning); kinematic body"),
+    # trained methods register here, e.g.
+    # "lma": ("lma_core.models.rally_player:load_lma_player", "LMA adjuster over the frozen task policy"),
+}
+_REGISTRY: dict[str, tuple[str | PlayerLoader, str]] = dict(_BUILTIN)
+
+
+def register_player(method: str, loader: str | PlayerLoader, description: str) -> None:
+    """Make ``method`` loadable: ``loader`` is a callable or a lazy ``"module:function"`` string."""
+    _REGISTRY[method] = (loader, description)
+
+
+def player_methods() -> dict[str, str]:
+    """Every registered method and its one-line description."""
+    return {k: d for k, (_, d) in sorted(_REGISTRY.items())}
+
+
+def load_player(method: str, *, preset: Any, seat: int, checkpoint: str | Path | None = None,
+                device: str = "cpu") -> Player:
+    """Build the player of ``method`` for ``seat`` (a clear error lists the known methods)."""
+    if method not in _REGISTRY:
+        known = ", ".join(f"{k} ({d})" for k, d in player_methods().items())
+        raise ConfigError("players", "method", f"unknown player method {method!r}; registered: {known}")
+    loader, _ = _REGISTRY[method]
+    if isinstance(loader, str):
+        module, _, func = loader.partition(":")
+        loader = getattr(importlib.import_module(module), func)
+    ckpt = None
+    if checkpoint is not None:
+        ckpt = Path(checkpoint)
+        if not ckpt.is_file():
+            raise InputFileError(ckpt, f"checkpoint for player {seat} ({method}) not found")
+    player = loader(ckpt, preset=preset, seat=seat, device=device)
+    if not isinstance(player, Player):
+        raise ConfigError("players", method, f"loader returned {type(player).__name__}, which lacks name/body/bind/act")
+    return player
+
+
+def file_sha256(path: str | Path) -> str:
+    """Hex SHA-256 of a file (checkpoint provenance in the Rally's metadata)."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
