@@ -13,6 +13,7 @@ Pieces keep the same ctrl; each thread owns a copy of the model so it can change
 from __future__ import annotations
 
 import copy
+import logging
 import math
 from concurrent.futures import ThreadPoolExecutor
 
@@ -25,6 +26,15 @@ from lma_core.sim.backend import CONTACT_KINDS, WorldState
 from lma_core.sim.scene import Scene
 
 _K = len(CONTACT_KINDS)
+_log = logging.getLogger("lma_core.sim.mujoco")
+
+
+def _quiet_mujoco_warnings() -> None:
+    """Route MuJoCo's warnings to logging (DEBUG) instead of stdout + MUJOCO_LOG.TXT in the
+    working directory: unstable worlds are expected during RL and are reported through
+    ``WorldState.unstable``. Leaves a handler someone else installed alone."""
+    if mujoco.get_mju_user_warning() is None:
+        mujoco.set_mju_user_warning(lambda msg: _log.debug("MuJoCo: %s", msg))
 
 
 class MujocoBackend:
@@ -33,6 +43,7 @@ class MujocoBackend:
     def __init__(self, scene: Scene, num_worlds: int, threads: int | None = None):
         if num_worlds < 1:
             raise SimulationError(f"num_worlds must be >= 1, found {num_worlds}")
+        _quiet_mujoco_warnings()
         self.scene = scene
         self.index = ix = scene.index
         self.model = scene.model
@@ -151,7 +162,7 @@ class MujocoBackend:
         for body, radius in self._rackets:
             rx, ry, rz = xpos[body]
             gap = math.sqrt((bx - rx) ** 2 + (by - ry) ** 2 + (bz - rz) ** 2) - r - radius
-            mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_BODY, body, vel6, 0)
+            mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_XBODY, body, vel6, 0)
             rel = speed + math.sqrt(vel6[3] ** 2 + vel6[4] ** 2 + vel6[5] ** 2) + radius * math.sqrt(vel6[0] ** 2 + vel6[1] ** 2 + vel6[2] ** 2)
             if gap < self._look * rel:
                 closing = max(closing, rel)

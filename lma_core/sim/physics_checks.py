@@ -120,9 +120,11 @@ def _fire(be: MujocoBackend, start, vel, kind: str, seconds: float, hold=None) -
     return trace, touched
 
 
-def no_tunnelling(preset: SportPreset, speed: float | None = None, seconds: float = 0.5) -> dict:
+def no_tunnelling(preset: SportPreset, speed: float | None = None, seconds: float = 0.4, phases: int = 3) -> dict:
     """Fire the ball at ``speed`` (default: the fastest launch) at a fixed racket face (head-on
-    and at 45 degrees), at the net and at the surface (straight down and at 45 degrees).
+    and at 45 degrees), at the net and at the surface (straight down and at 45 degrees), each
+    from ``phases`` start distances spread over one physics step (where the ball is when a step
+    begins decides whether a thin geom is stepped over).
 
     Checked after every physics step: the ball's centre never crosses the face plane / the net's
     mid-plane / the surface, and the contact is reported. ``max_penetration_m`` is how deep the
@@ -130,31 +132,33 @@ def no_tunnelling(preset: SportPreset, speed: float | None = None, seconds: floa
     """
     lim = LIMITS[preset.sport]
     v = lim.launch_speed if speed is None else speed
-    sc = preset.scene
+    sc, ph = preset.scene, preset.physics
     r, top = sc.ball.radius, sc.surface_height
-    lead = 0.6 * v * preset.physics.control_dt  # start a fraction of a control step away
-    cases = {}
+    leads = [v * (0.3 * ph.control_dt + (i / phases) * ph.timestep) for i in range(phases)]
+    cases: dict[str, list[dict]] = {}
     scene, be = _ball_world(preset, num_players=1)
     pl = be.index.players[0]
     racket_q = be.state().qpos[0, pl.qpos].clone()
     centre = racket_q[:3].numpy().copy()
     normal = np.array([1.0, 0.0, 0.0])  # player 0's scripted racket faces +x
     h = sc.racket.head_half_thickness
-    for name, d in (("racket_head_on", np.array([-1.0, 0.0, 0.0])), ("racket_45deg", np.array([-1.0, 0.0, -1.0]) / math.sqrt(2))):
-        trace, touched = _fire(be, centre - d * (r + h + lead), d * v, "racket_0", seconds, hold=(pl, racket_q))
-        side = (trace - centre) @ normal
-        cases[name] = _case(touched, side.min(), r + h)
+    for lead in leads:
+        for name, d in (("racket_head_on", np.array([-1.0, 0.0, 0.0])), ("racket_45deg", np.array([-1.0, 0.0, -1.0]) / math.sqrt(2))):
+            trace, touched = _fire(be, centre - d * (r + h + lead), d * v, "racket_0", seconds, hold=(pl, racket_q))
+            cases.setdefault(name, []).append(_case(touched, ((trace - centre) @ normal).min(), r + h))
     be.close()
     scene, be = _ball_world(preset)
     tn = sc.net_half_thickness
-    trace, touched = _fire(be, (-(r + tn + lead), 0.0, top + sc.net_height / 2), (v, 0.0, 0.0), "net", seconds)
-    cases["net"] = _case(touched, (-trace[:, 0]).min(), r + tn)
     x0 = -0.8 if sc.kind == "table" else -5.0
-    for name, d in (("surface_down", np.array([0.0, 0.0, -1.0])), ("surface_45deg", np.array([1.0, 0.0, -1.0]) / math.sqrt(2))):
-        trace, touched = _fire(be, (x0, 0.0, top + r + lead), d * v, "surface", seconds)
-        cases[name] = _case(touched, (trace[:, 2] - top).min(), r)
+    for lead in leads:
+        trace, touched = _fire(be, (-(r + tn + lead), 0.0, top + sc.net_height / 2), (v, 0.0, 0.0), "net", seconds)
+        cases.setdefault("net", []).append(_case(touched, (-trace[:, 0]).min(), r + tn))
+        for name, d in (("surface_down", np.array([0.0, 0.0, -1.0])), ("surface_45deg", np.array([1.0, 0.0, -1.0]) / math.sqrt(2))):
+            trace, touched = _fire(be, (x0, 0.0, top + r + lead), d * v, "surface", seconds)
+            cases.setdefault(name, []).append(_case(touched, (trace[:, 2] - top).min(), r))
     be.close()
-    return {"speed_mps": v, "cases": cases, "ok": all(c["ok"] for c in cases.values())}
+    worst = {name: max(runs, key=lambda c: (not c["ok"], c["max_penetration_m"])) for name, runs in cases.items()}
+    return {"speed_mps": v, "phases": phases, "cases": worst, "ok": all(c["ok"] for c in worst.values())}
 
 
 def _case(touched: bool, min_side: float, through: float) -> dict:

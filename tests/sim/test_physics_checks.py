@@ -1,0 +1,54 @@
+"""The three physical checks pass on the shipped presets, and fail when the physics is broken
+on purpose (so the checks can fail at all)."""
+
+from __future__ import annotations
+
+import pytest
+
+from lma_core.sim import physics_checks as pc
+from lma_core.sim.sport import load_sport
+
+
+@pytest.mark.parametrize("sport, lo, hi", [("table_tennis", 0.21, 0.25), ("tennis", 1.35, 1.47)])
+def test_rebound_within_the_rules(sport, lo, hi):
+    r = pc.rebound(load_sport(sport))
+    assert r["ok"] and lo <= r["rebound_height_m"] <= hi
+    lo_e, hi_e = r["restitution_range"]
+    assert hi_e - lo_e < 0.03  # where the ball first touches between steps barely matters
+
+
+def test_rebound_target_of_table_tennis_is_near_23cm():
+    assert pc.rebound(load_sport("table_tennis"))["rebound_height_m"] == pytest.approx(0.23, abs=0.01)
+
+
+def test_rebound_check_fails_for_a_dead_table():
+    r = pc.rebound(load_sport("table_tennis", ["scene.ball_surface.solref=[-360000.0, -400.0]"]))
+    assert not r["ok"] and r["rebound_height_m"] < 0.21
+
+
+@pytest.mark.parametrize("sport", ["table_tennis", "tennis"])
+def test_fast_balls_never_pass_through(sport):
+    r = pc.no_tunnelling(load_sport(sport))
+    assert r["ok"], r
+    assert set(r["cases"]) == {"racket_head_on", "racket_45deg", "net", "surface_down", "surface_45deg"}
+    for case in r["cases"].values():
+        assert case["touched"] and case["max_penetration_m"] < case["room_m"]
+
+
+@pytest.mark.parametrize("sport", ["table_tennis", "tennis"])
+def test_without_ball_substeps_the_ball_tunnels(sport):
+    r = pc.no_tunnelling(load_sport(sport, ["physics.ball_refine_max=1"]))
+    assert not r["ok"]
+    assert not r["cases"]["racket_head_on"]["ok"] and not r["cases"]["net"]["ok"]
+
+
+def test_pd_statue_stands_ten_seconds():
+    r = pc.standing(load_sport("table_tennis"))
+    assert r["ok"] and r["finite"] and r["max_drift_m"] < 0.05
+    assert r["min_pelvis_height_m"] > 0.9 * r["start_pelvis_height_m"]
+
+
+def test_statue_falls_with_phc_armature_at_this_timestep():
+    """The measurement behind armature = 0.05 in the presets: 0.02 falls at dt 1/90."""
+    r = pc.standing(load_sport("table_tennis", ["humanoid.armature=0.02"]))
+    assert not r["ok"] and r["min_pelvis_height_m"] < 0.5
