@@ -87,10 +87,10 @@ def rot_angles(r: np.ndarray) -> np.ndarray:
     return np.arccos(np.clip((np.trace(r, axis1=-2, axis2=-1) - 1) / 2, -1.0, 1.0))
 
 
-def body_frame(pos: dict[str, np.ndarray], top: str, path: str) -> np.ndarray:
-    """Columns forward, left, up of a skeleton from its hips and upper body (rest positions)."""
+def body_frame(pos: dict[str, np.ndarray], top: str, path: str, up: np.ndarray | None = None) -> np.ndarray:
+    """Columns forward, left, up of a skeleton from its hips and ``up`` (default: pelvis -> ``top``)."""
     lat = pos["left_hip"] - pos["right_hip"]
-    up = pos[top] - pos["pelvis"]
+    up = pos[top] - pos["pelvis"] if up is None else up
     if np.linalg.norm(lat) < 1e-9 or np.linalg.norm(up) < 1e-9:
         raise InputFileError(path, "rest pose has coincident hips, or upper body on the pelvis: no body axes")
     lat = unit(lat)
@@ -159,8 +159,15 @@ class RestAligner:
     def align(self) -> dict[str, np.ndarray]:
         """A_j (source joint frame <- SMPL joint frame) for every mapped joint."""
         P0 = {j: self.P0[i] for j, i in self.S.items()}
-        K_src = body_frame(P0, self.top, self.src.path)
-        K_smpl = body_frame({j: SMPL_REST[SMPL_INDEX[j]] for j in smpl.SMPL_JOINTS}, self.top, "SMPL")
+        smpl_rest = {j: SMPL_REST[SMPL_INDEX[j]] for j in smpl.SMPL_JOINTS}
+        # Both rest poses stand upright in their worlds: compare them in upright body frames (the
+        # spines' own tilt differs between rigs). A rest pose lying in its file's world falls
+        # back to the pelvis -> upper body line as "up" on both sides.
+        world_up = self.C.T @ np.array([0.0, 0.0, 1.0])
+        spine_up = unit(P0[self.top] - P0["pelvis"])
+        upright = float(spine_up @ world_up) > math.cos(math.radians(self.cfg.upright_rest_deg))
+        K_src = body_frame(P0, self.top, self.src.path, up=world_up if upright else None)
+        K_smpl = body_frame(smpl_rest, self.top, "SMPL", up=np.array([0.0, 0.0, 1.0]) if upright else None)
         self.K_src = K_src
         X: dict[str, np.ndarray] = {"pelvis": K_src @ K_smpl.T}
         deviation = 0.0
@@ -183,12 +190,33 @@ class RestAligner:
         self.meta["rest_deviation_deg"] = round(deviation, 1)
         use_rest = deviation <= self.cfg.rest_tolerance_deg
         self.meta["rest_alignment"] = "rest_pose" if use_rest else "motion"
+        self.K_smpl = K_smpl
         if not use_rest:
             self.warnings.append(f"rest pose is not a T-pose (legs/spine {deviation:.0f} deg off SMPL's): "
-                                 "bone twists estimated from the motion")
+                                 "pelvis and bone twists estimated from the motion")
+            A["pelvis"] = self._root_from_motion()
             A = self._refine_twists(A)
         self._align_feet(A, use_rest)
         return A
+
+    def _root_from_motion(self) -> np.ndarray:
+        """Pelvis alignment from the hips and lower spine seen in the pelvis's own frame, over the clip.
+
+        Those joints hang (nearly) rigidly off the pelvis, so their mean direction in its frame is
+        what the rest pose would have told, even when the rest pose is no pose.
+        """
+        i = self.S["pelvis"]
+        up_joint = next((u for u in UPPER[::-1] if u in self.S and
+                         np.linalg.norm(self.P0[self.S[u]] - self.P0[i]) > self.tiny), self.top)
+        Gt = np.swapaxes(self.Gs[:, i], -1, -2)
+
+        def local_mean(a: str) -> np.ndarray:
+            return np.einsum("fab,fb->a", Gt, self.Ps[:, self.S[a]] - self.Ps[:, i]) / len(Gt)
+
+        K_local = body_frame({"left_hip": local_mean("left_hip"), "right_hip": local_mean("right_hip"),
+                              "pelvis": np.zeros(3), up_joint: local_mean(up_joint)}, up_joint, self.src.path)
+        K_smpl = body_frame({j: SMPL_REST[SMPL_INDEX[j]] for j in smpl.SMPL_JOINTS}, up_joint, "SMPL")
+        return K_local @ K_smpl.T
 
     def _refine_twists(self, A: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         """Each bone's twist: the one making its SMPL local rotation smallest on average (parents first)."""
@@ -224,8 +252,9 @@ class RestAligner:
     def _align_feet(self, A: dict[str, np.ndarray], use_rest: bool) -> None:
         """Ankles and toes: SMPL's sole flat whenever the source foot is flat, pointing the same way.
 
-        "Flat" is the rest pose's up (a usable rest pose stands on flat feet) or, without one, the
-        mean world up seen from the foot over the frames where it stands still on the floor.
+        "Flat" is the rest pose's body up on both skeletons (a usable rest pose stands on flat feet)
+        or, without one, the mean world up seen from the source foot over the frames where it
+        stands still on the floor, against the world up of SMPL's rest.
         """
         n_flat = {}
         for side in ("left", "right"):
@@ -245,5 +274,6 @@ class RestAligner:
                 fwd_local = self.bone[j]
                 if np.linalg.norm(np.cross(fwd_local, up_local)) < 0.2:  # bone points up or down: no heading
                     continue
-                A[j] = frame_from(fwd_local, up_local) @ frame_from(_smpl_dir(j), np.array([0.0, 0.0, 1.0])).T
+                up_smpl = self.K_smpl[:, 2] if use_rest else np.array([0.0, 0.0, 1.0])
+                A[j] = frame_from(fwd_local, up_local) @ frame_from(_smpl_dir(j), up_smpl).T
         self.meta["flat_foot_frames"] = n_flat

@@ -45,6 +45,8 @@ class RetargetConfig:
     """Floor placement and facing (shared with the SMPL-file importers)."""
     rest_tolerance_deg: float = 60.0
     """A rest pose whose legs or spine deviate more than this from SMPL's is not a usable T-pose."""
+    upright_rest_deg: float = 30.0
+    """A rest pose whose spine is within this of the world up counts as standing upright."""
     twist_frames: int = 240
     """Frames (evenly spread) used to estimate bone twists when the rest pose is unusable."""
     twist_steps: int = 360
