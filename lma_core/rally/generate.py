@@ -23,14 +23,14 @@ from lma_core.config.loader import load_preset, resolve_preset_path, to_dict
 from lma_core.errors import ConfigError, SimulationError
 from lma_core.rally.bench import BenchConfig
 from lma_core.rally.format import Events, Rally, Shots
-from lma_core.rally.kinematic_body import KinematicBodyConfig, pose_body
+from lma_core.rally.kinematic_body import KinematicBodyConfig, pose_body, racket_from_hand
 from lma_core.rally.players import Player, file_sha256, load_player
 from lma_core.rally.shots import ShotPlan, check_plan, parse_shots, plan_from
 from lma_core.sim.ball import predict_landing
 from lma_core.sim.humanoid import rest_pelvis_height
 from lma_core.sim.sport import SportPreset, load_sport
-from lma_core.skeleton.fk import dof_to_local_quat
-from lma_core.skeleton.smpl import NEUTRAL_OFFSETS_ZUP_BODY
+from lma_core.skeleton.fk import dof_to_local_quat, forward_kinematics_np
+from lma_core.skeleton.smpl import BODY_NAMES, NEUTRAL_OFFSETS_ZUP_BODY
 
 Mode = Literal["rally", "match"]
 
@@ -125,7 +125,8 @@ def _resolve_players(cfg: RallyConfig, sport: SportPreset, method: str | None, c
     for seat, (spec, ckpt) in enumerate(zip(specs, ckpts)):
         player = load_player(spec, preset=sport, seat=seat, checkpoint=ckpt) if isinstance(spec, str) else spec
         info = {"name": player.name, "method": spec if isinstance(spec, str) else type(spec).__name__,
-                "kind": "scripted" if player.body == "kinematic" else "trained", "body": player.body,
+                "kind": getattr(player, "kind", "scripted" if player.body == "kinematic" else "trained"),
+                "body": player.body,
                 "checkpoint": None if ckpt is None else str(ckpt),
                 "checkpoint_sha256": None if ckpt is None else file_sha256(ckpt)}
         if is_default and defaults.note:
@@ -156,7 +157,7 @@ class _Recorder:
         self.env, self.ix = env, env.index
         self.kinematic = env.kinematic
         self.frames: dict[str, list[np.ndarray]] = {k: [] for k in (
-            "ball_pos", "ball_quat", "racket_pos", "racket_quat", "qpos", "body_pos", "body_quat")}
+            "ball_pos", "ball_quat", "racket_pos", "racket_quat", "qpos")}
         self.events: list[tuple[int, str, int, np.ndarray]] = []
 
     def frame(self) -> None:
@@ -165,12 +166,10 @@ class _Recorder:
         bq = self.ix.ball_qpos
         self.frames["ball_pos"].append(qpos[bq][:3].copy())
         self.frames["ball_quat"].append(qpos[bq][3:7].copy())
-        self.frames["racket_pos"].append(st.racket_pos[0].detach().cpu().numpy().astype(np.float64))
-        self.frames["racket_quat"].append(st.racket_quat[0].detach().cpu().numpy().astype(np.float64))
         self.frames["qpos"].append(qpos)
-        if not self.kinematic:
-            self.frames["body_pos"].append(st.body_pos[0].detach().cpu().numpy().astype(np.float64))
-            self.frames["body_quat"].append(st.body_quat[0].detach().cpu().numpy().astype(np.float64))
+        if self.kinematic:  # the free rackets' own joints (exact; derived body poses lag a substep)
+            self.frames["racket_pos"].append(np.stack([qpos[pl.qpos][:3] for pl in self.ix.players]))
+            self.frames["racket_quat"].append(np.stack([qpos[pl.qpos][3:7] for pl in self.ix.players]))
 
     def step_events(self, f: int, info: dict[str, Any], ball_pos: np.ndarray) -> None:
         ev = info["events"]
@@ -324,7 +323,14 @@ def _assemble(rec: _Recorder, sp: SportPreset, cfg: RallyConfig, pls: list[Playe
         root_q = np.stack([qpos[:, pl.qpos][:, 3:7] for pl in rec.ix.players], 1)
         dof = torch.from_numpy(np.stack([qpos[:, pl.qpos][:, 7:] for pl in rec.ix.players], 1))
         local_quat = np.concatenate([root_q[:, :, None], dof_to_local_quat(dof).numpy()], axis=2)
-        body_pos, body_quat = fr["body_pos"], fr["body_quat"]
+        local_quat /= np.linalg.norm(local_quat, axis=-1, keepdims=True)
+        # world poses from qpos itself: the backend's derived body poses lag qpos by one physics step
+        body_pos, body_quat = forward_kinematics_np(local_quat, root_pos, offsets[None])
+        hand = BODY_NAMES.index("R_Hand")
+        rackets = [racket_from_hand(torch.from_numpy(body_pos[:, p, hand]), torch.from_numpy(body_quat[:, p, hand]),
+                                    offsets[p, hand], sp.scene.racket.head_distance) for p in range(2)]
+        fr["racket_pos"] = np.stack([r[0].numpy() for r in rackets], 1)
+        fr["racket_quat"] = np.stack([r[1].numpy() for r in rackets], 1)
     shots = Shots.empty() if plan is None else Shots(target=plan.targets, player=plan.players,
                                                       landing=shot_out[0], outcome=shot_out[1])
     meta = {

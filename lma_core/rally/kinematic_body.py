@@ -124,6 +124,16 @@ def two_bone_ik(p_a: torch.Tensor, q_parent: torch.Tensor, off_b: torch.Tensor, 
     return quat_mul(quat_conj(q_parent), q_a_world), quat_mul(quat_conj(q_a_world), q_b_world)
 
 
+def racket_from_hand(hand_pos: torch.Tensor, hand_quat: torch.Tensor, hand_offset: np.ndarray,
+                     head_distance: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """World pose (face centre, frame quaternion) of the racket held by a right hand ``(T, 3)``,
+    ``(T, 4)``: the simulator's attachment (:mod:`lma_core.sim.humanoid`), rigid in the hand frame."""
+    u, rquat = _racket_frame(np.asarray(hand_offset, dtype=np.float64))
+    n = hand_pos.shape[0]
+    local = _t(head_distance * u - hand_offset).expand(n, 3)
+    return hand_pos + quat_rotate(hand_quat, local), quat_mul(hand_quat, _t(rquat).expand(n, 4))
+
+
 def _smooth(x: np.ndarray, sigma_frames: float) -> np.ndarray:
     """Gaussian smoothing along time with edge padding (offline: the whole rally is known)."""
     if sigma_frames <= 0 or x.shape[0] < 2:
@@ -259,7 +269,7 @@ def pose_body(racket_pos: np.ndarray, racket_quat: np.ndarray, ball_pos: np.ndar
     local[:, _J["Head"]] = quat_about_axis(_t(head_turn / 2), 2)
 
     pos, glob = forward_kinematics(local, _t(root), off)
-    hand_face = pos[:, _J["R_Hand"]] + quat_rotate(glob[:, _J["R_Hand"]], _t(head_distance * u - offsets[_J["R_Hand"]]).expand(T, 3))
-    gap = (hand_face - rp).norm(dim=-1)
+    face, _ = racket_from_hand(pos[:, _J["R_Hand"]], glob[:, _J["R_Hand"]], offsets[_J["R_Hand"]], head_distance)
+    gap = (face - rp).norm(dim=-1)
     return {"root_pos": root, "local_quat": local.numpy(), "body_pos": pos.numpy(), "body_quat": glob.numpy(),
             "racket_gap": gap.numpy()}

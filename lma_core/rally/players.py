@@ -6,6 +6,7 @@ A player occupies one seat (0: x < 0, facing +x; 1: x > 0, facing -x) of a two-p
     class Player(Protocol):
         name: str                      # shown in summaries and metadata
         body: "kinematic" | "simulated"
+        kind: str                      # optional: "scripted", "trained", ... (default from body)
         def bind(self, env, seat): ... # called once before the rally starts
         def act(self, obs) -> action   # obs: {"s_t", "s_g", "s_mi"} of this seat, (N, dim) each
 

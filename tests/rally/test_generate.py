@@ -133,3 +133,45 @@ def test_clear_errors():
         generate_rally("table_tennis", seconds=1, mode="friendly")
     with pytest.raises(ConfigError, match=r"the scripted player takes no checkpoint"):
         generate_rally("table_tennis", seconds=1, method="scripted", checkpoints=__file__)
+
+
+class _HoldStill:
+    """A simulated player that holds the rest pose (zero PD-target actions): exercises the humanoid path."""
+
+    name, body, kind = "hold_still", "simulated", "test"
+
+    def bind(self, env, seat):
+        self.dim = env.action_dim
+
+    def act(self, obs):
+        import torch
+
+        return torch.zeros(obs["s_t"].shape[0], self.dim)
+
+
+def test_simulated_players_record_what_mujoco_computes():
+    import mujoco
+
+    import torch
+
+    from lma_core.sim.scene import build_scene
+    from lma_core.sim.sport import load_sport
+    from lma_core.skeleton.fk import local_quat_to_dof
+
+    r = generate_rally("table_tennis", seconds=1.0, seed=0, players=[_HoldStill(), _HoldStill()])
+    assert r.meta["body"] == "simulated" and r.meta["players"][0]["kind"] == "test"
+    scene = build_scene(load_sport("table_tennis"), 2, players="humanoid")
+    m, d = scene.model, scene.make_data()
+    for f in (0, 17, 30):
+        for k, pl in enumerate(scene.index.players):
+            q = d.qpos.copy()
+            q[pl.qpos.start:pl.qpos.start + 3] = r.root_pos[f, k]
+            q[pl.qpos.start + 3:pl.qpos.start + 7] = r.local_quat[f, k, 0]
+            q[pl.qpos.start + 7:pl.qpos.stop] = local_quat_to_dof(torch.from_numpy(r.local_quat[f, k])).numpy()
+            d.qpos[:] = q
+        mujoco.mj_kinematics(m, d)
+        for k, pl in enumerate(scene.index.players):
+            np.testing.assert_allclose(d.xpos[pl.body_ids], r.body_pos[f, k], atol=1e-6)
+            np.testing.assert_allclose(d.xpos[pl.racket_body], r.racket_pos[f, k], atol=1e-6)
+            dot = np.abs(d.xquat[pl.racket_body] @ r.racket_quat[f, k])  # same rotation up to sign
+            assert dot > 1 - 1e-9
