@@ -117,3 +117,19 @@ def task_eval(
         from lma_core.train.task_eval import evaluate_checkpoint
 
         print_json(evaluate_checkpoint(checkpoint, episodes, envs, max_s, seed, corners, out, threads))
+
+
+@app.command()
+def speed(
+    preset: str = typer.Option("tracker_cpu", help="Tracker preset to measure."),
+    seconds: float = typer.Option(30.0, help="Total measuring time."),
+    overrides: Optional[list[str]] = _OVERRIDES,
+) -> None:
+    """Steps/s of the bare physics, the imitation env and the full PPO loop (JSON)."""
+    with user_errors():
+        from lma_core.config.loader import load_preset, resolve_preset_path
+        from lma_core.train.config import TrackerConfig
+        from lma_core.train.tracker import measure_speed
+
+        path = resolve_preset_path(preset if preset.endswith(".toml") or Path(preset).exists() else f"train/{preset}")
+        print_json(measure_speed(load_preset(path, TrackerConfig, overrides or []), seconds))

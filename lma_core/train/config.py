@@ -100,6 +100,8 @@ class TrackingEnvConfig:
     """Motion library npz (relative to the repository root unless absolute)."""
     holdout_lib: str = ""
     """Optional second library of held-out clips for evaluation ("" = none)."""
+    holdout_clips: tuple[str, ...] = ()
+    """Names of clips of ``motion_lib`` never trained on, evaluated as held-out (with holdout_lib unset)."""
     num_envs: int = 2048
     """Parallel simulated humanoids."""
     future_frames: int = 1

@@ -24,7 +24,7 @@ from lma_core.train import checkpoint as ck
 from lma_core.train import runner
 from lma_core.train.config import PriorConfig
 from lma_core.train.losses import action_mse, ar1_latent_loss, beta_schedule, gaussian_kl
-from lma_core.train.tracker import data_hashes, load_library, load_tracker, make_env
+from lma_core.train.tracker import data_hashes, eval_sets, load_library, load_tracker, make_env, split_clips
 from lma_core.train.tracking_env import TrackingEnv, evaluate_tracking
 
 
@@ -74,7 +74,10 @@ class PriorTrainer:
         if cfg.env.action_mode != "absolute":
             raise InputFileError("prior preset", "env.action_mode must be 'absolute': the prior outputs absolute actions")
         self.teacher_mode = self.teacher_meta["arch"].get("action_mode", "absolute")
-        self.env = make_env(cfg.env, cfg.env.num_envs, self.library, cfg.run.seed)
+        self.train_ids, self.holdout_ids = split_clips(self.library, cfg.env.holdout_clips)
+        if self.holdout is not None:
+            self.holdout_ids = torch.arange(self.holdout.num_clips)
+        self.env = make_env(cfg.env, cfg.env.num_envs, self.library, cfg.run.seed, clip_ids=self.train_ids)
         if self.env.obs_dim != self.teacher_meta["arch"]["obs_dim"]:
             raise InputFileError(tracker_path, "tracker observation size differs from this environment's")
         v = cfg.vae
@@ -155,31 +158,33 @@ class PriorTrainer:
             self._eval_envs[name] = make_env(self.cfg.env, n, library, self.cfg.run.seed + 1, random_start=False)
         return self._eval_envs[name]
 
+    def eval_sets(self) -> list[tuple[str, Any, torch.Tensor]]:
+        """(name, library, clip ids) evaluated: training clips, and held-out clips if any."""
+        return eval_sets(self.library, self.train_ids, self.holdout if self.holdout is not None else self.library,
+                         self.holdout_ids, self.cfg.run.eval_episodes)
+
     @torch.no_grad()
     def evaluate(self) -> dict[str, float]:
         """Student (z = mean of pi_e) vs teacher tracking, KL, and prior-alone fall rate."""
         self.vae.eval()
         student = lambda obs: self.vae(*self._split(obs), sample=False)["action"]  # noqa: E731
         out: dict[str, float] = {}
-        sets = [("train", self.library)] + ([("holdout", self.holdout)] if self.holdout is not None else [])
         teacher_first = self._teacher_eval is None
         if teacher_first:
             self._teacher_eval = {}
-        for name, lib in sets:
-            n = min(lib.num_clips, self.cfg.run.eval_episodes)
-            env = self._eval_env(name, lib, n)
-            res = evaluate_tracking(env, student, torch.arange(n))
+        for name, lib, ids in self.eval_sets():
+            env = self._eval_env(name, lib, len(ids))
+            res = evaluate_tracking(env, student, ids)
             out.update({f"eval/{name}_{k}": v for k, v in res.items()})
             if teacher_first:
                 teacher = lambda obs, e=env: e.to_absolute(self.teacher(obs), self.teacher_mode).float()  # noqa: E731
-                res_t = evaluate_tracking(env, teacher, torch.arange(n))
+                res_t = evaluate_tracking(env, teacher, ids)
                 self._teacher_eval.update({f"eval/teacher_{name}_{k}": v for k, v in res_t.items()})
         out.update(self._teacher_eval)
         s, ref = self._split(self.obs)
         mu_e, logvar_e, mu_p, logvar_p = self.vae.encode(s, ref)
         out["eval/kl"] = float(gaussian_kl(mu_e, logvar_e, mu_p, logvar_p).mean())
-        fr = prior_fall_rate(self._eval_env("train", self.library, min(self.library.num_clips, self.cfg.run.eval_episodes)),
-                             self.vae, self.cfg.distill.eval_prior_s, self.cfg.distill.fall_height)
+        fr = prior_fall_rate(self._eval_env("standing", self.library, self.cfg.run.eval_episodes), self.vae, self.cfg.distill.eval_prior_s, self.cfg.distill.fall_height)
         out.update({f"eval/prior_{k}": v for k, v in fr.items()})
         out["eval/train_success_score"] = 1000.0 * out["eval/train_success"] - out["eval/train_mpjpe_mm"]
         self.vae.train()

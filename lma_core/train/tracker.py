@@ -51,6 +51,25 @@ def make_env(cfg: TrackingEnvConfig, num_envs: int, library, seed: int, clip_ids
                        random_start=random_start)
 
 
+def split_clips(library, holdout_names: tuple[str, ...]) -> tuple[torch.Tensor, torch.Tensor]:
+    """(training clip ids, held-out clip ids) of a library given held-out clip names."""
+    held = sorted(library.clip_index(n) for n in holdout_names)
+    train = [i for i in range(library.num_clips) if i not in held]
+    if not train:
+        from lma_core.errors import ConfigError
+
+        raise ConfigError("env.holdout_clips", "holdout_clips", "every clip is held out; nothing left to train on")
+    return torch.tensor(train, dtype=torch.long), torch.tensor(held, dtype=torch.long)
+
+
+def eval_sets(library, train_ids: torch.Tensor, holdout_lib, holdout_ids: torch.Tensor, limit: int):
+    """The evaluation clip sets, each capped at ``limit`` clips."""
+    sets = [("train", library, train_ids[:limit])]
+    if len(holdout_ids):
+        sets.append(("holdout", holdout_lib, holdout_ids[:limit]))
+    return sets
+
+
 def data_hashes(cfg: TrackingEnvConfig) -> dict[str, str]:
     """SHA-256 of the motion libraries a run used (recorded in every checkpoint)."""
     out = {"motion_lib": ck.file_sha256(resolve_data_path(cfg.motion_lib))}
@@ -70,7 +89,10 @@ class TrackerTrainer:
         torch.set_num_threads(cfg.run.torch_threads)
         self.library = library if library is not None else load_library(cfg.env.motion_lib)
         self.holdout = holdout if holdout is not None else (load_library(cfg.env.holdout_lib) if cfg.env.holdout_lib else None)
-        self.env = make_env(cfg.env, cfg.env.num_envs, self.library, cfg.run.seed)
+        self.train_ids, self.holdout_ids = split_clips(self.library, cfg.env.holdout_clips)
+        if self.holdout is not None:
+            self.holdout_ids = torch.arange(self.holdout.num_clips)
+        self.env = make_env(cfg.env, cfg.env.num_envs, self.library, cfg.run.seed, clip_ids=self.train_ids)
         actor, critic = build_tracker(self.env.obs_dim, self.env.act_dim, cfg.net.actor_hidden,
                                       cfg.net.critic_hidden, cfg.net.activation)
         self.ppo = PPO(cfg.ppo, actor, critic, self.env.obs_dim, self.env.act_dim)
@@ -100,20 +122,19 @@ class TrackerTrainer:
         pol = TrackerPolicy.from_tensors(self.weights(), self.arch())
         return pol.eval()
 
-    def _eval_env(self, name: str, library) -> TrackingEnv:
-        if name not in self._eval_envs:
-            n = min(library.num_clips, self.cfg.run.eval_episodes)
-            self._eval_envs[name] = make_env(self.cfg.env, n, library, self.cfg.run.seed + 1, random_start=False)
-        return self._eval_envs[name]
+    def eval_sets(self) -> list[tuple[str, Any, torch.Tensor]]:
+        """(name, library, clip ids) evaluated: training clips, and held-out clips if any."""
+        return eval_sets(self.library, self.train_ids, self.holdout if self.holdout is not None else self.library,
+                         self.holdout_ids, self.cfg.run.eval_episodes)
 
     def evaluate(self) -> dict[str, float]:
         """Success and MPJPE following clips from their start (training clips; held-out if given)."""
         pol = self.policy()
         out = {}
-        sets = [("train", self.library)] + ([("holdout", self.holdout)] if self.holdout is not None else [])
-        for name, lib in sets:
-            n = min(lib.num_clips, self.cfg.run.eval_episodes)
-            res = evaluate_tracking(self._eval_env(name, lib), pol, torch.arange(n))
+        for name, lib, ids in self.eval_sets():
+            if name not in self._eval_envs:
+                self._eval_envs[name] = make_env(self.cfg.env, len(ids), lib, self.cfg.run.seed + 1, random_start=False)
+            res = evaluate_tracking(self._eval_envs[name], pol, ids)
             out.update({f"eval/{name}_{k}": v for k, v in res.items()})
         # One number to pick the best checkpoint: success first, MPJPE (mm) breaks ties.
         out["eval/train_success_score"] = 1000.0 * out["eval/train_success"] - out["eval/train_mpjpe_mm"]
@@ -150,6 +171,11 @@ class TrackerTrainer:
             from lma_core.errors import InputFileError
 
             raise InputFileError(meta.get("_path", "checkpoint"), "checkpoint was made for another observation size")
+        if meta.get("data_sha256") not in (None, self.hashes):
+            import sys
+
+            print(f"warning: the motion data changed since the checkpoint ({meta.get('data_sha256')} -> {self.hashes})",
+                  file=sys.stderr)
         self.ppo.load_state_tensors({k: v for k, v in tensors.items() if not k.startswith(("optim.", "rng."))})
         ck.load_optimizer_tensors(self.ppo.optimizer, tensors)
         if "rng.env" in tensors:
@@ -174,3 +200,41 @@ def load_tracker(path: str | Path) -> tuple[TrackerPolicy, dict[str, Any]]:
     """A trained tracker (teacher) from its checkpoint, ready to label states."""
     tensors, meta = ck.load_checkpoint(path, expect_kind="tracker")
     return TrackerPolicy.from_tensors(tensors, meta["arch"]).eval(), meta
+
+
+def measure_speed(cfg: TrackerConfig, seconds: float = 20.0, library=None) -> dict[str, Any]:
+    """Steps/s of the bare physics, of the imitation env, and of the full PPO loop (same worlds,
+    same threads), each measured for about a third of ``seconds``."""
+    import time
+
+    trainer = TrackerTrainer(cfg, library=library)
+    env, N = trainer.env, trainer.env.num_envs
+    zero = torch.zeros(N, 1, env.act_dim, dtype=torch.float64)
+
+    def rate(fn) -> float:
+        n, t0 = 0, time.perf_counter()
+        while time.perf_counter() - t0 < seconds / 3:
+            n += fn()
+        return n / (time.perf_counter() - t0)
+
+    def bare() -> int:
+        env.backend.step(zero)
+        return N
+
+    def env_step() -> int:
+        env.step(torch.zeros(N, env.act_dim))
+        return N
+
+    def full() -> int:
+        before = trainer.env_steps
+        trainer.iteration()
+        return trainer.env_steps - before
+
+    bare_sps = rate(bare)
+    env.reset()
+    env_sps = rate(env_step)
+    trainer.obs = env.reset()
+    loop_sps = rate(full)
+    return {"num_envs": N, "physics_threads": cfg.env.physics_threads, "torch_threads": cfg.run.torch_threads,
+            "bare_physics_sps": bare_sps, "env_sps": env_sps, "ppo_loop_sps": loop_sps,
+            "loop_fraction_of_bare": loop_sps / bare_sps, "actor_hidden": list(cfg.net.actor_hidden)}

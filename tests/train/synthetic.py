@@ -27,6 +27,7 @@ class SyntheticLibrary:
     def __init__(self, kinds=("wave",), duration: float = 2.0, fps: float = 30.0, table_hz: float = 240.0):
         self.fps, self.kinds = fps, tuple(kinds)
         self.num_clips = len(self.kinds)
+        self.names = [f"{k}_{i}" for i, k in enumerate(self.kinds)]
         self.durations = torch.full((len(kinds),), float(duration), dtype=torch.float64)
         self.height = rest_pelvis_height(None, 0.002)
         # Tabulate on a fine grid once; sample() interpolates linearly (quaternions: nlerp).
@@ -62,6 +63,10 @@ class SyntheticLibrary:
                 v = torch.cat([v[:, :3], quat_normalize(v[:, 3:7]), v[:, 7:]], -1)
             out[k] = v
         return out
+
+    def clip_index(self, name: str) -> int:
+        """Index of a clip by name (``<kind>_<i>``)."""
+        return self.names.index(name)
 
     def clip_duration(self):
         """(C,) seconds per clip."""

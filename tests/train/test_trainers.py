@@ -27,7 +27,7 @@ def test_tracker_then_prior_end_to_end(tmp_path):
     from lma_core.train.tracker import load_tracker, train_tracker
 
     lib = SyntheticLibrary(("wave", "stand"), 1.0)
-    s = train_tracker(_tracker_cfg(action_mode="reference_residual"), tmp_path / "tr", library=lib, holdout=lib)
+    s = train_tracker(_tracker_cfg(action_mode="reference_residual", holdout_clips=["stand_1"]), tmp_path / "tr", library=lib)
     assert s["env_steps"] == 64
     for k in ("eval/train_success", "eval/train_mpjpe_mm", "eval/holdout_success"):
         assert k in s["final_eval"], k
@@ -37,7 +37,7 @@ def test_tracker_then_prior_end_to_end(tmp_path):
     pcfg = from_dict(PriorConfig, {"distill": {"horizon": 8, "epochs": 1, "minibatch_size": 16, "lr": 1e-4,
                                                "eval_prior_s": 0.5},
                                    "vae": {"encoder_hidden": [32], "decoder_hidden": [32], "prior_hidden": [32]},
-                                   "env": TINY_ENV, "run": TINY_RUN})
+                                   "env": {**TINY_ENV, "holdout_clips": ["stand_1"]}, "run": TINY_RUN})
     s = train_prior(pcfg, tmp_path / "tr" / "final.json", tmp_path / "pr", library=lib)
     ev = s["final_eval"]
     for k in ("eval/train_success", "eval/teacher_train_success", "eval/kl", "eval/prior_fall_rate"):
