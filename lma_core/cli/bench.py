@@ -9,3 +9,19 @@ app = typer.Typer(help="Benchmarks (JSON output).", no_args_is_help=True)
 
 # rally generation and export timings (lma_core.rally.bench)
 app.command("rally")(__import__("lma_core.cli.rally", fromlist=["bench_rally"]).bench_rally)
+
+
+@app.command("sim")
+def bench_sim(
+    seconds: float = typer.Option(1.0, help="Timed seconds per case (wall clock)."),
+    worlds: int = typer.Option(8, help="Worlds per backend."),
+    sport: list[str] = typer.Option(["table_tennis", "tennis"], help="Sports to time (repeatable)."),
+    as_json: bool = typer.Option(True, "--json/--no-json", help="JSON output (always on; kept for symmetry with other benches)."),
+) -> None:
+    """mj_step cost by stage (MuJoCo timers) and control steps/s of the physics backend."""
+    from lma_core.cli.common import print_json, user_errors
+
+    with user_errors():
+        from lma_core.sim.bench_sim import run_bench
+
+        print_json(run_bench(seconds=seconds, worlds=worlds, sports=tuple(sport)))

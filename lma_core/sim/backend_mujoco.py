@@ -92,7 +92,7 @@ class MujocoBackend:
         }
         self._warned = np.zeros(N, bool)
         self.trace: list[np.ndarray] | None = None
-        """Set to a list to record world 0's ball position after every physics step (diagnostics)."""
+        """Set to a list to record world 0's (time, ball x, y, z) after every physics step (diagnostics)."""
         self._state = WorldState(
             qpos=torch.from_numpy(self._qpos), qvel=torch.from_numpy(self._qvel),
             **{k: torch.from_numpy(v) for k, v in self._b.items()},
@@ -138,33 +138,52 @@ class MujocoBackend:
         self._rackets = [(p.racket_body, sc.racket.head_radius) for p in ix.players]
         self._r = sc.ball.radius
         self._look = ph.ball_lookahead * ph.timestep
+        self._gdt = float(np.linalg.norm(m.opt.gravity)) * ph.timestep
+        self._racket_speed_cap = 100.0  # m/s; only skips the velocity query for far-away rackets
         self._travel = ph.ball_refine_travel * sc.ball.radius
         self._min_pieces = max(1, math.ceil(ph.timestep / ph.ball_contact_dt - 1e-9))
         self._max_pieces = ph.ball_refine_max
 
     def _pieces(self, m: mujoco.MjModel, d: mujoco.MjData, vel6: np.ndarray) -> int:
-        """How many pieces the next physics step needs for the ball (1 = far from everything)."""
+        """How many pieces the next physics step needs for the ball (1 = it cannot touch anything).
+
+        Closing speed towards planes and boxes is the velocity component along the shortest gap
+        (plus what gravity adds in one step); towards a racket, a bound: ball speed + face speed.
+        """
         q, v, r = d.qpos, d.qvel, self._r
         bx, by, bz = q[self._bq], q[self._bq + 1], q[self._bq + 2]
         vx, vy, vz = v[self._bv], v[self._bv + 1], v[self._bv + 2]
         speed = math.sqrt(vx * vx + vy * vy + vz * vz)
+        look, g = self._look, self._gdt
         closing = 0.0
         for z0 in self._planes:
-            if bz - r - z0 < self._look * speed:
-                closing = max(closing, speed)
+            c = g - vz
+            gap = bz - r - z0
+            if gap < 0.0:  # touching: stay fine until it has left
+                closing = max(closing, speed + g)
+            elif c > 0.0 and gap < look * c:
+                closing = max(closing, c)
         for (cx, cy, cz), (hx, hy, hz) in self._boxes:
-            dx = max(abs(bx - cx) - hx, 0.0)
-            dy = max(abs(by - cy) - hy, 0.0)
-            dz = max(abs(bz - cz) - hz, 0.0)
-            if math.sqrt(dx * dx + dy * dy + dz * dz) - r < self._look * speed:
-                closing = max(closing, speed)
+            ex, ey, ez = bx - cx, by - cy, bz - cz
+            dx = math.copysign(max(abs(ex) - hx, 0.0), ex)
+            dy = math.copysign(max(abs(ey) - hy, 0.0), ey)
+            dz = math.copysign(max(abs(ez) - hz, 0.0), ez)
+            gap = math.sqrt(dx * dx + dy * dy + dz * dz)
+            if gap - r < 0.0:  # touching (or inside): stay fine until it has left
+                closing = max(closing, speed + g)
+                continue
+            c = g - (vx * dx + vy * dy + vz * dz) / gap
+            if c > 0.0 and gap - r < look * c:
+                closing = max(closing, c)
         xpos = d.xpos
         for body, radius in self._rackets:
             rx, ry, rz = xpos[body]
             gap = math.sqrt((bx - rx) ** 2 + (by - ry) ** 2 + (bz - rz) ** 2) - r - radius
+            if gap > look * (speed + self._racket_speed_cap):
+                continue  # too far even for the fastest swing
             mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_XBODY, body, vel6, 0)
             rel = speed + math.sqrt(vel6[3] ** 2 + vel6[4] ** 2 + vel6[5] ** 2) + radius * math.sqrt(vel6[0] ** 2 + vel6[1] ** 2 + vel6[2] ** 2)
-            if gap < self._look * rel:
+            if gap < look * rel:
                 closing = max(closing, rel)
         if closing == 0.0:
             return 1
@@ -209,14 +228,14 @@ class MujocoBackend:
                     mujoco.mj_step(m, d)
                     self._contacts(w, d, s)
                     if trace is not None and w == 0:
-                        trace.append(d.qpos[self._bq:self._bq + 3].copy())
+                        trace.append(np.r_[d.time, d.qpos[self._bq:self._bq + 3]])
                 else:
                     m.opt.timestep = dt / k
                     for _ in range(k):
                         mujoco.mj_step(m, d)
                         self._contacts(w, d, s)
                         if trace is not None and w == 0:
-                            trace.append(d.qpos[self._bq:self._bq + 3].copy())
+                            trace.append(np.r_[d.time, d.qpos[self._bq:self._bq + 3]])
                     m.opt.timestep = dt
             self._gather(w)
 

@@ -176,8 +176,9 @@ class PhysicsConfig:
     """Longest physics step (s) while the ball may be touching something (stiff ball contacts)."""
     ball_refine_max: int = 16
     """Most pieces one physics step is split into for the ball."""
-    ball_lookahead: float = 2.5
-    """Ball contacts are looked for this many physics steps of closing travel ahead (gap contacts)."""
+    ball_lookahead: float = 1.5
+    """A physics step is split when the ball is closer to something than this many steps of
+    closing travel (1 would do at constant speed; the margin covers gravity and racket acceleration)."""
     contact_filter: Literal["sport", "all"] = "sport"
     """'sport': only meaningful pairs collide; 'all': every geom pair (for benchmarks only)."""
 

@@ -120,6 +120,17 @@ def _fire(be: MujocoBackend, start, vel, kind: str, seconds: float, hold=None) -
     return trace, touched
 
 
+def _separation_speed(trace: np.ndarray, centre: np.ndarray, normal: np.ndarray, clear: float) -> float:
+    """Normal speed of the ball just after it left the face (first two recorded steps clear of it)."""
+    side = (trace[:, 1:] - centre) @ normal
+    deepest = int(np.argmin(side))
+    after = np.flatnonzero(side[deepest:] > clear)[:2] + deepest
+    if len(after) < 2:
+        return float("nan")
+    i, j = after
+    return float((side[j] - side[i]) / (trace[j, 0] - trace[i, 0]))
+
+
 def no_tunnelling(preset: SportPreset, speed: float | None = None, seconds: float = 0.4, phases: int = 3) -> dict:
     """Fire the ball at ``speed`` (default: the fastest launch) at a fixed racket face (head-on
     and at 45 degrees), at the net and at the surface (straight down and at 45 degrees), each
@@ -145,17 +156,23 @@ def no_tunnelling(preset: SportPreset, speed: float | None = None, seconds: floa
     for lead in leads:
         for name, d in (("racket_head_on", np.array([-1.0, 0.0, 0.0])), ("racket_45deg", np.array([-1.0, 0.0, -1.0]) / math.sqrt(2))):
             trace, touched = _fire(be, centre - d * (r + h + lead), d * v, "racket_0", seconds, hold=(pl, racket_q))
-            cases.setdefault(name, []).append(_case(touched, ((trace - centre) @ normal).min(), r + h))
+            rel = trace[:, 1:] - centre
+            side = rel @ normal
+            over_face = np.linalg.norm(rel - side[:, None] * normal, axis=1) < sc.racket.head_radius + r
+            case = _case(touched, side[over_face].min(initial=np.inf), r + h)
+            if name == "racket_head_on":  # normal speed out / in on a still face
+                case["restitution"] = _separation_speed(trace, centre, normal, r + h) / v
+            cases.setdefault(name, []).append(case)
     be.close()
     scene, be = _ball_world(preset)
     tn = sc.net_half_thickness
     x0 = -0.8 if sc.kind == "table" else -5.0
     for lead in leads:
         trace, touched = _fire(be, (-(r + tn + lead), 0.0, top + sc.net_height / 2), (v, 0.0, 0.0), "net", seconds)
-        cases.setdefault("net", []).append(_case(touched, (-trace[:, 0]).min(), r + tn))
+        cases.setdefault("net", []).append(_case(touched, (-trace[:, 1]).min(), r + tn))
         for name, d in (("surface_down", np.array([0.0, 0.0, -1.0])), ("surface_45deg", np.array([1.0, 0.0, -1.0]) / math.sqrt(2))):
             trace, touched = _fire(be, (x0, 0.0, top + r + lead), d * v, "surface", seconds)
-            cases.setdefault(name, []).append(_case(touched, (trace[:, 2] - top).min(), r))
+            cases.setdefault(name, []).append(_case(touched, (trace[:, 3] - top).min(), r))
     be.close()
     worst = {name: max(runs, key=lambda c: (not c["ok"], c["max_penetration_m"])) for name, runs in cases.items()}
     return {"speed_mps": v, "phases": phases, "cases": worst, "ok": all(c["ok"] for c in worst.values())}
