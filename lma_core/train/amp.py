@@ -158,14 +158,18 @@ def discriminator_loss(disc: AMPDiscriminator, real: Tensor, fake: Tensor, cfg: 
 class AMPStyle:
     """Discriminator, its optimiser, the bank of real transitions and a replay of simulated ones.
 
+    ``source`` records where the real transitions came from (library path, hash, clips) for
+    checkpoints.
+
     Per PPO iteration: ``reward()`` scores each simulated transition as it happens (D is fixed
     during a rollout), ``record()`` keeps it, and ``update()`` trains D on what was recorded.
     """
 
-    def __init__(self, cfg: AMPConfig, real_bank: Tensor, seed: int = 0):
+    def __init__(self, cfg: AMPConfig, real_bank: Tensor, seed: int = 0, source: dict[str, Any] | None = None):
         if real_bank.ndim != 2 or real_bank.shape[0] < 2:
             raise ValueError("real_bank must be [M >= 2, obs_dim]")
         self.cfg = cfg
+        self.source = dict(source or {})
         self.obs_dim = int(real_bank.shape[1])
         self.disc = AMPDiscriminator(self.obs_dim, cfg.hidden, cfg.activation)
         self.opt = torch.optim.Adam(self.disc.parameters(), lr=cfg.lr)

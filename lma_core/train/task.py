@@ -307,7 +307,7 @@ class TaskTrainer:
                "obs_norm": {"mean": self.ppo.obs_norm.mean.tolist(), "var": self.ppo.obs_norm.var.tolist(),
                             "count": float(self.ppo.obs_norm.count)}}
         if self.style is not None:
-            out["amp"] = {"arch": self.style.disc.arch(), "data_sha256": ck.file_sha256(_data_path(self.cfg.amp.motion_lib))}
+            out["amp"] = {"arch": self.style.disc.arch(), **self.style.source}
         return out
 
     def weights(self) -> dict[str, Tensor]:
@@ -362,7 +362,9 @@ def build_amp(cfg: AMPConfig, dt: float, seed: int) -> AMPStyle:
     ids = select_clips(lib, cfg.clips)
     gen = torch.Generator().manual_seed(seed)
     bank = sample_clip_transitions(lib, ids, dt, cfg.real_bank_size, gen)
-    return AMPStyle(cfg, bank, seed)
+    names = list(lib.names)
+    source = {"motion_lib": str(path), "data_sha256": ck.file_sha256(path), "clips": [names[i] for i in ids.tolist()]}
+    return AMPStyle(cfg, bank, seed, source)
 
 
 PROGRESS_KEYS = ("charts/reward", "charts/hit_rate", "charts/return_rate", "charts/fall_rate", "charts/J")
