@@ -133,3 +133,22 @@ def speed(
 
         path = resolve_preset_path(preset if preset.endswith(".toml") or Path(preset).exists() else f"train/{preset}")
         print_json(measure_speed(load_preset(path, TrackerConfig, overrides or []), seconds))
+
+
+@app.command()
+def curves(
+    run: Path = typer.Argument(..., help="Run folder holding metrics.csv."),
+    names: Optional[list[str]] = typer.Option(None, "--name", help="Metric to plot (repeatable; default: the main ones)."),
+) -> None:
+    """Plot a (possibly still running) run's learning curves to <run>/curves.png."""
+    with user_errors():
+        from lma_core.errors import InputFileError
+        from lma_core.train.logging import plot_curves, read_series
+
+        csv = run / "metrics.csv"
+        if not csv.is_file():
+            raise InputFileError(csv, "no metrics.csv in this run folder")
+        keys = names or [k for k in read_series(csv) if k.startswith(("charts/reward", "charts/success", "charts/mpjpe",
+                                                                       "charts/episode_length", "eval/", "losses/action",
+                                                                       "losses/kl"))]
+        print_json({"curves": str(plot_curves(csv, run / "curves.png", keys))})
