@@ -112,10 +112,11 @@ def select_clips(library: Any, patterns: tuple[str, ...], source: str = "amp.cli
 def sample_clip_transitions(library: Any, clip_ids: Tensor, dt: float, n: int, generator: torch.Generator) -> Tensor:
     """``n`` real AMP observations from random times of the given clips (chosen by duration).
 
+    ``library`` is a ``lma_core.motion.library.MotionLibrary`` (``clip_duration()``, ``sample``).
     Each is built from the clip's body states at t and t + dt with ``proprio_obs``, exactly as
     the simulator's s_t is.
     """
-    dur = torch.as_tensor(library.durations, dtype=torch.float64)[clip_ids]
+    dur = torch.as_tensor(library.clip_duration(), dtype=torch.float64)[clip_ids]
     usable = (dur - dt).clamp_min(0.0)
     if float(usable.sum()) <= 0.0:
         raise ConfigError("amp.clips", "clips", f"every selected clip is shorter than one control step ({dt:g} s)")
@@ -125,8 +126,8 @@ def sample_clip_transitions(library: Any, clip_ids: Tensor, dt: float, n: int, g
     frames = []
     for t in (t0, t0 + dt):
         r = library.sample(clip, t)
-        frames.append(proprio_obs(r["body_pos"].float(), r["body_quat"].float(), r["body_linvel"].float(),
-                                  r["body_angvel"].float()))
+        frames.append(proprio_obs(r["body_pos"].float(), r["body_rot"].float(), r["body_vel"].float(),
+                                  r["body_ang_vel"].float()))
     return amp_observation(frames[0], frames[1])
 
 

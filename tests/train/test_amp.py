@@ -90,11 +90,13 @@ def test_replay_is_a_ring_of_the_newest_transitions():
 
 
 class _WalkLibrary:
-    """Clips of the rest pose gliding along +x at 1 m/s (pelvis at 0.9 m): known features."""
+    """Clips of the rest pose gliding along +x at 1 m/s (pelvis at 0.9 m): known features.
+    Same interface as ``MotionLibrary`` (names, clip_duration(), sample -> body_pos/rot/vel/ang_vel)."""
 
     def __init__(self, names):
         self.names = list(names)
         self.durations = np.full(len(self.names), 2.0)
+        self.clip_duration = lambda: self.durations
         off = torch.as_tensor(np.asarray(NEUTRAL_OFFSETS_ZUP_BODY), dtype=torch.float64)
         from lma_core.skeleton.smpl import BODY_PARENTS
 
@@ -112,7 +114,7 @@ class _WalkLibrary:
         pos[..., 2] += 0.9
         quat = torch.tensor([1.0, 0, 0, 0], dtype=torch.float64).expand(n, 24, 4)
         lin = torch.tensor([1.0, 0, 0], dtype=torch.float64).expand(n, 24, 3)
-        return {"body_pos": pos, "body_quat": quat, "body_linvel": lin, "body_angvel": torch.zeros(n, 24, 3)}
+        return {"body_pos": pos, "body_rot": quat, "body_vel": lin, "body_ang_vel": torch.zeros(n, 24, 3)}
 
 
 def test_clip_transitions_hand_checked_features():
@@ -137,8 +139,9 @@ def test_sim_and_clip_observations_use_the_same_function():
     lib = _WalkLibrary(["run"])
     r0, r1 = lib.sample(torch.tensor([0]), torch.tensor([0.3], dtype=torch.float64)), \
         lib.sample(torch.tensor([0]), torch.tensor([0.3 + 1 / 30], dtype=torch.float64))
-    s0 = proprio_obs(*(r0[k].float() for k in ("body_pos", "body_quat", "body_linvel", "body_angvel")))
-    s1 = proprio_obs(*(r1[k].float() for k in ("body_pos", "body_quat", "body_linvel", "body_angvel")))
+    keys = ("body_pos", "body_rot", "body_vel", "body_ang_vel")
+    s0 = proprio_obs(*(r0[k].float() for k in keys))
+    s1 = proprio_obs(*(r1[k].float() for k in keys))
     torch.manual_seed(0)
     x = sample_clip_transitions(lib, torch.tensor([0]), 1 / 30, 1, torch.Generator().manual_seed(0))
     torch.testing.assert_close(x, amp_observation(s0, s1))
@@ -153,3 +156,31 @@ def test_select_clips_by_name_and_clear_error():
     with pytest.raises(ConfigError, match="walk_02"):
         select_clips(lib, ("backflip",))
     assert math.isclose(float(amp_reward(torch.tensor(1.0))), 1.0)
+
+
+def _glide_library(tmp_path):
+    """A real MotionLibrary (built and reloaded from npz) of rest-pose clips gliding at 1 m/s."""
+    from lma_core.motion.clip import SmplClip
+    from lma_core.motion.library import MotionLibrary, build_library
+
+    clips = []
+    for name, speed in (("cc_rig/002_07", 1.0), ("deepmimic/walk", 0.5)):
+        t = np.arange(61) / 30.0
+        root = np.stack([speed * t, np.zeros_like(t), np.full_like(t, 0.93)], -1)
+        rot = np.tile(np.array([1.0, 0, 0, 0]), (61, 24, 1))
+        clips.append(SmplClip(name=name, fps=30.0, local_rot=rot, root_pos=root))
+    path = build_library(clips).save(tmp_path / "lib.npz")
+    return MotionLibrary.load(path)
+
+
+def test_transitions_from_a_real_motion_library(tmp_path):
+    lib = _glide_library(tmp_path)
+    ids = select_clips(lib, ("002_07",))
+    assert ids.tolist() == [0]
+    x = sample_clip_transitions(lib, ids, 1 / 30, 64, torch.Generator().manual_seed(1))
+    f0, f1 = x[:, :AMP_FRAME_DIM], x[:, AMP_FRAME_DIM:]
+    torch.testing.assert_close(f0[:, 0], torch.full((64,), 0.93), atol=1e-5, rtol=0)  # pelvis height
+    # smoothed central differences of a linear glide: exactly 1 m/s away from the clip's ends
+    inner = (f0[:, 214] - 1.0).abs() < 1e-3
+    assert inner.float().mean() > 0.8
+    torch.testing.assert_close(f0[:, 1:214], f1[:, 1:214], atol=1e-5, rtol=0)  # same pose at t and t + dt
