@@ -41,6 +41,7 @@ _NO_HIT = 1 << 30
 _BAD = 1e10  # MuJoCo's mjMAXVAL: |qpos| or |qvel| beyond it is a bad-state warning in C
 # Overflows that make a world's physics wrong (contacts or constraints dropped); the solver's
 # iteration-limit bits are not instabilities.
+_RACKET_SPEED_CAP = 100.0  # m/s, as MujocoBackend: rackets farther than this can reach are skipped
 _OVERFLOW_BITS = (1 << 0) | (1 << 1) | (1 << 2) | (1 << 3) | (1 << 4)
 
 
@@ -74,38 +75,52 @@ def ball_pieces(qpos: wp.array2d(dtype=float), qvel: wp.array2d(dtype=float), xp
                 cvel: wp.array2d(dtype=wp.spatial_vector), subtree_com: wp.array2d(dtype=wp.vec3),
                 body_rootid: wp.array(dtype=int), bq: int, bv: int, radius: float,
                 planes: wp.array(dtype=float), box_c: wp.array(dtype=wp.vec3), box_h: wp.array(dtype=wp.vec3),
-                racket_body: wp.array(dtype=int), racket_radius: float, look: float, travel: float, dt: float,
-                min_pieces: int, max_pieces: int, pieces: wp.array(dtype=int), max_out: wp.array(dtype=int)):
-    # MujocoBackend._pieces, per world
+                racket_body: wp.array(dtype=int), racket_radius: float, racket_speed_cap: float, look: float,
+                gdt: float, travel: float, dt: float, min_pieces: int, max_pieces: int,
+                pieces: wp.array(dtype=int), max_out: wp.array(dtype=int)):
+    # MujocoBackend._pieces, per world: closing speed along the shortest gap to planes and boxes
+    # (plus one step of gravity), ball + face speed towards rackets
     w = wp.tid()
     b = wp.vec3(qpos[w, bq], qpos[w, bq + 1], qpos[w, bq + 2])
-    speed = wp.length(wp.vec3(qvel[w, bv], qvel[w, bv + 1], qvel[w, bv + 2]))
+    v = wp.vec3(qvel[w, bv], qvel[w, bv + 1], qvel[w, bv + 2])
+    speed = wp.length(v)
     closing = float(0.0)
     for i in range(planes.shape[0]):
-        if b[2] - radius - planes[i] < look * speed:
-            closing = wp.max(closing, speed)
+        gap = b[2] - radius - planes[i]
+        c = gdt - v[2]
+        if gap < 0.0:  # touching: stay fine until it has left
+            closing = wp.max(closing, speed + gdt)
+        elif c > 0.0 and gap < look * c:
+            closing = wp.max(closing, c)
     for i in range(box_c.shape[0]):
-        c = box_c[i]
+        e = b - box_c[i]
         h = box_h[i]
-        out = wp.vec3(wp.max(wp.abs(b[0] - c[0]) - h[0], 0.0), wp.max(wp.abs(b[1] - c[1]) - h[1], 0.0),
-                      wp.max(wp.abs(b[2] - c[2]) - h[2], 0.0))
-        if wp.length(out) - radius < look * speed:
-            closing = wp.max(closing, speed)
+        out = wp.vec3(wp.sign(e[0]) * wp.max(wp.abs(e[0]) - h[0], 0.0), wp.sign(e[1]) * wp.max(wp.abs(e[1]) - h[1], 0.0),
+                      wp.sign(e[2]) * wp.max(wp.abs(e[2]) - h[2], 0.0))
+        gap = wp.length(out)
+        if gap - radius < 0.0:
+            closing = wp.max(closing, speed + gdt)
+        else:
+            c = gdt - wp.dot(v, out) / gap
+            if c > 0.0 and gap - radius < look * c:
+                closing = wp.max(closing, c)
     for i in range(racket_body.shape[0]):
         body = racket_body[i]
         rp = xpos[w, body]
         gap = wp.length(b - rp) - radius - racket_radius
-        cv = cvel[w, body]
-        omega = wp.vec3(cv[0], cv[1], cv[2])
-        lin = wp.vec3(cv[3], cv[4], cv[5]) + wp.cross(omega, rp - subtree_com[w, body_rootid[body]])
-        rel = speed + wp.length(lin) + racket_radius * wp.length(omega)
-        if gap < look * rel:
-            closing = wp.max(closing, rel)
+        if gap <= look * (speed + racket_speed_cap):
+            cv = cvel[w, body]
+            omega = wp.vec3(cv[0], cv[1], cv[2])
+            lin = wp.vec3(cv[3], cv[4], cv[5]) + wp.cross(omega, rp - subtree_com[w, body_rootid[body]])
+            rel = speed + wp.length(lin) + racket_radius * wp.length(omega)
+            if gap < look * rel:
+                closing = wp.max(closing, rel)
     k = int(1)
     if closing > 0.0:
         k = wp.min(max_pieces, wp.max(min_pieces, int(wp.ceil(closing * dt / travel))))
     pieces[w] = k
     wp.atomic_max(max_out, 0, k)
+
 
 @wp.kernel(enable_backward=False)
 def piece_setup(j: wp.array(dtype=int), max_pieces: wp.array(dtype=int), pieces: wp.array(dtype=int),
@@ -237,6 +252,7 @@ class WarpBackend:
             self._min_pieces = max(1, math.ceil(ph.timestep / ph.ball_contact_dt - 1e-9))
             self._max_pieces = int(ph.ball_refine_max)
             self._look = float(ph.ball_lookahead * ph.timestep)
+            self._gdt = float(np.linalg.norm(m.opt.gravity) * ph.timestep)
             self._travel = float(ph.ball_refine_travel * sc.ball.radius)
             self._racket_radius = float(sc.racket.head_radius)
         self._refine = self._has_ball and self._max_pieces > 1
@@ -262,6 +278,7 @@ class WarpBackend:
         self._t = {name: t(getattr(d, name)) for name in ("qpos", "qvel", "ctrl", "time", "xpos", "xquat",
                                                          "cvel", "subtree_com", "qacc_warmstart", "overflow")}
         self._t_unstable = t(self._unstable_w)
+        self._parked = {k: self._t[k].clone() for k in self._FROZEN}
         self._t_hit_sub, self._t_hit_pos, self._t_nonfoot = t(self._hit_sub), t(self._hit_pos), t(self._nonfoot)
         self._root_of = torch.as_tensor(self.model.body_rootid, dtype=torch.long, device=self.device)
         kin = ix.kinematic or not ix.players
@@ -315,7 +332,8 @@ class WarpBackend:
             wp.launch(ball_pieces, dim=self.num_worlds,
                       inputs=[d.qpos, d.qvel, d.xpos, d.cvel, d.subtree_com, self._rootid, ix.ball_qpos.start,
                               ix.ball_qvel.start, float(ix.ball_radius), self._planes, self._box_c, self._box_h,
-                              self._racket_bodies, self._racket_radius, self._look, self._travel, self._dt,
+                              self._racket_bodies, self._racket_radius, _RACKET_SPEED_CAP, self._look, self._gdt,
+                              self._travel, self._dt,
                               self._min_pieces, self._max_pieces],
                       outputs=[self._pieces, self._max_p])
             wp.launch(loop_start, dim=1, inputs=[self._j], outputs=[self._cond])
@@ -366,9 +384,30 @@ class WarpBackend:
             self._t["ctrl"].copy_(ctrl.detach().reshape(N, -1))
         elif ctrl is not None and ctrl.numel():
             raise SimulationError(f"this scene has no actuators; ctrl must be None or [N, P, 0], found {tuple(ctrl.shape)}")
+        self._park_unstable()
         self._run(self._graph_step, self._control_step)
+        self._unpark_unstable()
         self._derive_contacts()
         self._derive_poses(None)
+
+    _FROZEN = ("qpos", "qvel", "time", "xpos", "xquat", "cvel", "subtree_com")
+
+    def _park_unstable(self) -> None:
+        """Unstable worlds are not stepped (as in MuJoCo C): keep their state aside and give the
+        physics a finite stand-in (the keyframe at rest), so NaNs never reach the shared contact
+        buffers; timestep 0 (``piece_setup``) keeps the stand-in still."""
+        t, u = self._t, self._t_unstable.bool().unsqueeze(-1)
+        for k in self._FROZEN:
+            self._parked[k].copy_(t[k])
+        t["qpos"].copy_(torch.where(u, self._key_qpos, t["qpos"]))
+        t["qvel"].masked_fill_(u, 0.0)
+        t["qacc_warmstart"].masked_fill_(u, 0.0)
+
+    def _unpark_unstable(self) -> None:
+        t, u = self._t, self._t_unstable.bool()
+        for k in self._FROZEN:
+            mask = u.reshape(-1, *([1] * (t[k].dim() - 1)))
+            t[k].copy_(torch.where(mask, self._parked[k], t[k]))
 
     def state(self) -> WorldState:
         """The (shared, in-place updated) state after the last step/write/reset."""
