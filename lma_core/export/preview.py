@@ -74,7 +74,7 @@ def write_preview(rally: "Rally", path: str | Path) -> Path:
     top.set_xlabel("x (m)")
     top.set_ylabel("y (m)")
 
-    side.plot([-L, L], [H, H], color="#1f4e79", lw=4)
+    side.plot([-L, L], [H, H], color="#1f4e79" if scene.kind == "table" else "#2e6b4d", lw=4)
     side.plot([0, 0], [H, H + scene.net_height], color="k", lw=3)
     side.plot([-span, span], [0, 0], color="grey", lw=1)
     side.scatter(rally.ball_pos[:, 0], rally.ball_pos[:, 2], c=t, cmap="autumn", s=4)

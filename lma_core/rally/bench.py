@@ -9,6 +9,7 @@ physics are both in the time; (3) USD, BVH, npz and PNG export of the scripted r
 
 from __future__ import annotations
 
+import os
 import time
 from dataclasses import dataclass
 from typing import Any
@@ -98,13 +99,22 @@ def run_bench(seconds: float = 10.0, threads: int = 2, repeats: int = 3, network
     torch.set_num_threads(threads)
     try:
         generate_rally("table_tennis", seconds=1.0, seed=0)  # warm-up: imports, scene compile
-        t_gen, rally = _best(lambda: generate_rally("table_tennis", seconds=seconds, seed=0,
-                                                    overrides=[f"num_threads={threads}"]), repeats)
+        parts: list[dict[str, float]] = []
+
+        def gen():
+            parts.append({})
+            return generate_rally("table_tennis", seconds=seconds, seed=0, overrides=[f"num_threads={threads}"],
+                                  timings=parts[-1])
+
+        t_gen, rally = _best(gen, repeats)
+        fastest = min(parts, key=lambda d: sum(d.values()))
         s = rally.summary()
         out: dict[str, Any] = {
-            "machine": {"torch_threads": threads, "cpu_count": __import__("os").cpu_count()},
+            "machine": {"torch_threads": threads, "cpu_count": os.cpu_count(),
+                        "load_average_1min": round(os.getloadavg()[0], 2)},
             "scripted": {"seconds": seconds, "frames": rally.num_frames, "hits": s["hits"], "generate_s": round(t_gen, 4),
-                         "target_s": 0.5, "players": "scripted rackets + kinematic bodies (the shipped default)"},
+                         "target_s": 0.5, "players": "scripted rackets + kinematic bodies (the shipped default)",
+                         "breakdown_s": {k: round(v, 4) for k, v in fastest.items()}},
         }
         with tempfile.TemporaryDirectory() as tmp:
             d = Path(tmp)

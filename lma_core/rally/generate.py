@@ -12,6 +12,7 @@ next racket hit is the planned shot, and the first landing after it is where the
 from __future__ import annotations
 
 import dataclasses
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Literal, Sequence
@@ -198,11 +199,14 @@ def generate_rally(sport: str | Path = "table_tennis", *, preset: str | Path | N
                    seconds: float | None = None, shots: int | None = None, seed: int = 0, mode: Mode = "rally",
                    players: Sequence[Player | str] | None = None, shot_plan: Any = None,
                    overrides: list[str] | None = None, sport_overrides: list[str] | None = None,
-                   progress: Callable[[int, int], None] | None = None) -> Rally:
+                   progress: Callable[[int, int], None] | None = None,
+                   timings: dict[str, float] | None = None) -> Rally:
     """Simulate a two-player rally and return it as a :class:`Rally` (see ``lma_core.api``).
 
-    ``progress(step, max_steps)`` is called after every control step (progress bars).
+    ``progress(step, max_steps)`` is called after every control step (progress bars); a
+    ``timings`` dict receives seconds spent in players, physics/env, and body posing (benches).
     """
+    timings = {} if timings is None else timings
     if mode not in ("rally", "match"):
         raise ConfigError("generate_rally", "mode", f"expected 'rally' or 'match', found {mode!r}")
     cfg = load_rally_config(preset, overrides)
@@ -224,15 +228,18 @@ def generate_rally(sport: str | Path = "table_tennis", *, preset: str | Path | N
                           players="kinematic_racket" if pls[0].body == "kinematic" else "humanoid",
                           num_threads=cfg.num_threads)
         try:
-            rec, shot_out = _run(env, pls, cfg, plan, seconds, shots, seed, progress)
+            rec, shot_out = _run(env, pls, cfg, plan, seconds, shots, seed, progress, timings)
         finally:
             env.close()
-    return _assemble(rec, sp, cfg, pls, player_meta, plan, shot_out, mode, seed,
-                     sport=str(sport), preset=str(preset or "rally"), method=method, unstable=env.unstable_resets)
+    t0 = time.perf_counter()
+    rally = _assemble(rec, sp, cfg, pls, player_meta, plan, shot_out, mode, seed,
+                      sport=str(sport), preset=str(preset or "rally"), method=method, unstable=env.unstable_resets)
+    timings["assemble_s"] = time.perf_counter() - t0
+    return rally
 
 
 def _run(env: Any, pls: list[Player], cfg: RallyConfig, plan: ShotPlan | None, seconds: float | None,
-         shots: int | None, seed: int, progress: Callable[[int, int], None] | None):
+         shots: int | None, seed: int, progress: Callable[[int, int], None] | None, timings: dict[str, float]):
     fps = 1.0 / env.dt
     limit = seconds if seconds is not None else (cfg.max_seconds if (plan is not None or shots) else cfg.seconds)
     max_steps = int(round(limit * fps))
@@ -256,10 +263,14 @@ def _run(env: Any, pls: list[Player], cfg: RallyConfig, plan: ShotPlan | None, s
                 if not torch.allclose(env.ball_target[0, s, :2], xy):
                     env.set_ball_target([0], s, xy)
                     obs = env._observe()  # p_ball* is part of s_g: the players must see the new target
+        t0 = time.perf_counter()
         actions = torch.stack([p.act({k: v[:, s] for k, v in obs.items()}) for s, p in enumerate(pls)], dim=1)
+        t1 = time.perf_counter()
         before = env.backend.state()
         pre_pos, pre_vel = before.ball_pos.clone(), before.ball_vel.clone()
         obs, _, _, _, info = env.step(actions)
+        timings["players_s"] = timings.get("players_s", 0.0) + t1 - t0
+        timings["env_step_s"] = timings.get("env_step_s", 0.0) + time.perf_counter() - t1
         if bool(info["unstable"].any()):
             raise SimulationError(f"the simulation went unstable at t = {(step + 1) / fps:.2f} s (seed {seed})")
         f = step + 1
