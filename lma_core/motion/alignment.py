@@ -223,7 +223,9 @@ class RestAligner:
         n = len(self.Gs)
         idx = np.unique(np.linspace(0, n - 1, min(self.cfg.twist_frames, n)).astype(int))
         G = self.Gs[idx]
-        thetas = np.linspace(-math.pi, math.pi, self.cfg.twist_steps, endpoint=False)
+        coarse = np.linspace(-math.pi, math.pi, self.cfg.twist_steps, endpoint=False)
+        step = 2 * math.pi / self.cfg.twist_steps
+        fine = np.linspace(-step, step, 21)
         for j in smpl.SMPL_JOINTS[1:]:
             if j not in self.bone:
                 continue
@@ -234,8 +236,13 @@ class RestAligner:
                 d_local = unit(np.einsum("fba,fb->a", G[:, i], unit(self.Ps[idx, self.S[c]] - self.Ps[idx, i])))
             A0 = min_rot(unit(A[j] @ d_smpl), d_local) @ A[j]
             base = A[pa].T @ np.swapaxes(G[:, self.S[pa]], -1, -2) @ G[:, i] @ A0  # (f, 3, 3) local at twist 0
-            cost = rot_angles(base[None] @ axis_rot(d_smpl, thetas)[:, None]).mean(axis=1)
-            A[j] = A0 @ axis_rot(d_smpl, thetas[[int(np.argmin(cost))]])[0]
+
+            def best(thetas: np.ndarray) -> float:
+                cost = rot_angles(base[None] @ axis_rot(d_smpl, thetas)[:, None]).mean(axis=1)
+                return float(thetas[int(np.argmin(cost))])
+
+            theta = best(best(coarse) + fine)  # coarse grid, then a fine one around its best
+            A[j] = A0 @ axis_rot(d_smpl, np.array([theta]))[0]
         return A
 
     def flat_foot_frames(self, side: str) -> np.ndarray:

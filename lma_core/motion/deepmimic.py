@@ -114,6 +114,8 @@ def read_deepmimic(path: str | Path) -> SourceMotion:
     offsets = np.array([o for _, _, o, _ in _JOINTS]) * _SCALE
     local_pos = np.broadcast_to(offsets, (n, j, 3)).copy()
     local_pos[:, 0] = data[:, 1:4]
+    if np.any(np.linalg.norm(data[:, 4:8], axis=-1) < 1e-6):
+        raise InputFileError(path, "the root has a zero quaternion")
     local_rot[:, 0] = _quat_to_matrix(data[:, 4:8])
     col = 8
     names = [name for name, *_ in _JOINTS]

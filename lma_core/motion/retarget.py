@@ -49,8 +49,8 @@ class RetargetConfig:
     """A rest pose whose spine is within this of the world up counts as standing upright."""
     twist_frames: int = 240
     """Frames (evenly spread) used to estimate bone twists when the rest pose is unusable."""
-    twist_steps: int = 360
-    """Candidate twist angles tried per joint (a full turn)."""
+    twist_steps: int = 72
+    """Coarse grid of twist angles tried per joint over a full turn (then refined 10x around the best)."""
     max_joint_speed: float = 25.0
     """A source joint faster than this (m/s, scaled) is a glitch: trimmed at the clip ends, warned inside."""
     max_trim_fraction: float = 0.05
