@@ -152,3 +152,27 @@ def curves(
                                                                        "charts/episode_length", "eval/", "losses/action",
                                                                        "losses/kl"))]
         print_json({"curves": str(plot_curves(csv, run / "curves.png", keys))})
+
+
+@app.command("task-speed")
+def task_speed(
+    sport: Optional[str] = typer.Option(None, help="table_tennis or tennis (picks task_<sport>_cpu without --preset)."),
+    preset: Optional[str] = typer.Option(None, help="Task preset to measure."),
+    prior_ckpt: Optional[Path] = typer.Option(None, "--prior", help="Motion-prior checkpoint (default: the preset's)."),
+    random_prior: Optional[str] = typer.Option(None, "--random-prior", help="Measure with a random prior of this prior preset's shape."),
+    seconds: float = typer.Option(30.0, help="Total measuring time."),
+    overrides: Optional[list[str]] = _OVERRIDES,
+) -> None:
+    """Steps/s of the sport env (ceiling), the env behind the frozen prior, and the task training loop (JSON)."""
+    with user_errors():
+        import tempfile
+
+        from lma_core.config.loader import load_preset, resolve_preset_path
+        from lma_core.train.task import TaskConfig, measure_task_speed, prepare_prior, resolve_task_preset
+
+        name = resolve_task_preset(sport, preset)
+        path = resolve_preset_path(name if name.endswith(".toml") or Path(name).exists() else f"train/{name}")
+        cfg = load_preset(path, TaskConfig, overrides or [])
+        with tempfile.TemporaryDirectory() as tmp:
+            prior_path = prepare_prior(cfg, sport, prior_ckpt, random_prior, tmp)
+            print_json(measure_task_speed(cfg, prior_path, seconds))

@@ -100,15 +100,19 @@ def load_frozen_prior(path: str | Path) -> tuple[FrozenPrior, dict[str, Any]]:
     from lma_core.train.distill import load_prior
     from lma_core.train.tracker import resolve_data_path
 
-    p = resolve_data_path(str(path))
-    if not p.with_suffix(".json").is_file():
-        raise InputFileError(p, "no motion-prior checkpoint here: train one with `lma train prior`, pass "
-                                "--prior CKPT, or develop with --random-prior prior_cpu")
+    p = _require_prior(resolve_data_path(str(path)))
     vae, meta = load_prior(p)
     if vae.s_dim != PROPRIO_DIM:
         raise InputFileError(p, f"prior reads s_t of size {vae.s_dim}, the sport envs give {PROPRIO_DIM}")
     meta = {**meta, "_path": str(p)}
     return FrozenPrior(vae), meta
+
+
+def _require_prior(p: Path) -> Path:
+    if not p.with_suffix(".json").is_file():
+        raise InputFileError(p, "no motion-prior checkpoint here: train one with `lma train prior`, pass "
+                                "--prior CKPT, or develop with --random-prior prior_cpu")
+    return p
 
 
 def save_random_prior(stem: str | Path, vae: VAEConfig, seed: int = 0) -> Path:
@@ -419,4 +423,40 @@ def prepare_prior(cfg: TaskConfig, sport: str | None, prior: str | Path | None, 
             name = random_prior if random_prior.endswith(".toml") else f"train/{random_prior}"
             save_random_prior(stem, load_preset(name, PriorConfig).vae, cfg.run.seed)
         return stem.with_suffix(".json")
-    return _data_path(str(prior) if prior is not None else cfg.prior)
+    return _require_prior(_data_path(str(prior) if prior is not None else cfg.prior))
+
+
+def measure_task_speed(cfg: TaskConfig, prior_path: str | Path, seconds: float = 30.0) -> dict[str, Any]:
+    """Steps/s of the sport env alone (zero actions: the ceiling), of the env behind the frozen
+    prior (a_h = 0), and of the full training loop (rollout + PPO update [+ D update])."""
+    import time
+
+    trainer = TaskTrainer(cfg, prior_path)
+    lat, N = trainer.env, trainer.env.num_envs
+    try:
+        def rate(fn) -> float:
+            n, t0 = 0, time.perf_counter()
+            while time.perf_counter() - t0 < seconds / 3:
+                n += fn()
+            return n / (time.perf_counter() - t0)
+
+        zero_a, zero_h = torch.zeros(N, 1, lat.env.action_dim), torch.zeros(N, lat.act_dim)
+        if lat.hook is not None:
+            lat.hook.begin(lat._s)
+        env_sps = rate(lambda: (lat.env.step(zero_a), N)[1])
+        trainer.obs = lat.reset()
+        latent_sps = rate(lambda: (lat.step(zero_h), N)[1])
+        trainer.obs = lat.reset()
+
+        def full() -> int:
+            before = trainer.env_steps
+            trainer.iteration()
+            return trainer.env_steps - before
+
+        loop_sps = rate(full)
+    finally:
+        lat.env.close()
+    return {"sport": cfg.env.sport, "num_envs": N, "physics_threads": cfg.env.physics_threads,
+            "torch_threads": cfg.run.torch_threads, "amp": cfg.amp.enabled, "actor_hidden": list(cfg.net.actor_hidden),
+            "prior_decoder_hidden": trainer.prior.vae_arch["decoder_hidden"], "env_sps": env_sps,
+            "env_with_prior_sps": latent_sps, "train_loop_sps": loop_sps, "loop_fraction_of_env": loop_sps / env_sps}

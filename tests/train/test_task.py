@@ -274,3 +274,11 @@ def test_amp_needs_a_style_weight(tmp_path, toy, monkeypatch):
 
     with pytest.raises(ConfigError, match="style_weight"):
         TaskTrainer(_cfg(_prior(tmp_path), 10**9, enabled=True))
+
+
+def test_speed_report_has_the_three_rates(tmp_path, toy):
+    from lma_core.train.task import measure_task_speed
+
+    res = measure_task_speed(_cfg(_prior(tmp_path), 10**9), _prior(tmp_path / "p"), seconds=0.9)
+    assert res["env_sps"] > 0 and res["env_with_prior_sps"] > 0 and res["train_loop_sps"] > 0
+    assert toy[-1].closed and res["num_envs"] == 16
