@@ -86,3 +86,20 @@ class SyntheticLibrary:
         qvel = torch.cat([vel[:, 0], quat_rotate_inv(quat[:, 0], ang[:, 0]), dof_vel], -1)
         return {"body_pos": pos, "body_rot": quat, "body_vel": vel, "body_ang_vel": ang, "dof_pos": dof,
                 "dof_vel": dof_vel, "qpos": qpos, "qvel": qvel}
+
+
+def write_library_npz(path, kinds=("wave", "stand"), duration: float = 2.0, fps: float = 30.0):
+    """The same synthetic clips as a real motion-library file (``lma_core.motion.library``)."""
+    from lma_core.motion.clip import SmplClip
+    from lma_core.motion.library import build_library
+
+    clips = []
+    n = int(round(duration * fps)) + 1
+    t = torch.arange(n, dtype=torch.float64) / fps
+    for i, kind in enumerate(kinds):
+        local = torch.cat([torch.tensor([1.0, 0, 0, 0], dtype=torch.float64).expand(n, 1, 4),
+                           dof_to_local_quat(_dofs(kind, t))], 1)
+        root = torch.zeros(n, 3, dtype=torch.float64)
+        root[:, 2] = rest_pelvis_height(None, 0.002)
+        clips.append(SmplClip(name=f"{kind}_{i}", fps=fps, local_rot=local.numpy(), root_pos=root.numpy()))
+    return build_library(clips).save(path)
