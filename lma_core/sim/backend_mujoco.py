@@ -2,12 +2,19 @@
 inside ``mj_step``), state gathered into preallocated numpy buffers that the ``WorldState``
 tensors share (``torch.from_numpy``, zero copy).
 
-Fast-ball handling: the ball is small and fast, the physics step (1/120 s) long. When the ball
-could reach the table, net, floor or a racket within ``ball_lookahead`` steps of closing travel,
-that physics step is split into pieces short enough that (a) the ball moves at most
-``ball_refine_travel`` radii per piece relative to the obstacle and (b) pieces are no longer than
-``ball_contact_dt``, so the stiff ball contacts resolve every bounce/hit instead of tunnelling.
-Pieces keep the same ctrl; each thread owns a copy of the model so it can change the timestep.
+Contacts are classified in C: the backend compiles its own copy of the scene with MuJoCo
+contact sensors (ball vs each category, and each player's whole body vs the ground minus its
+two feet); after every physics step a few list lookups turn the sensor data into "ball
+touched category k" and "player p touched the ground with a non-foot part". Python only
+looks closer in the rare step where something was found.
+
+Fast-ball handling: the ball is small and fast, the physics step (1/90 s) long. When the ball
+is touching, or closing on, the table, net, floor or a racket within ``ball_lookahead`` steps of
+travel, that physics step is split into pieces short enough that (a) the ball moves at most
+``ball_refine_travel`` radii per piece relative to the obstacle and (b) pieces are no longer
+than ``ball_contact_dt``, so the stiff ball contacts resolve every bounce and hit instead of
+tunnelling. Pieces keep the same ctrl; each thread owns a copy of the model so it can change
+the timestep.
 """
 
 from __future__ import annotations
@@ -23,10 +30,12 @@ import torch
 
 from lma_core.errors import SimulationError
 from lma_core.sim.backend import CONTACT_KINDS, WorldState
-from lma_core.sim.scene import Scene
+from lma_core.sim.scene import Scene, SceneIndex
 
 _K = len(CONTACT_KINDS)
 _log = logging.getLogger("lma_core.sim.mujoco")
+_FOUND = 1 << int(mujoco.mjtConDataField.mjCONDATA_FOUND)
+_POS = 1 << int(mujoco.mjtConDataField.mjCONDATA_POS)
 
 
 def _quiet_mujoco_warnings() -> None:
@@ -37,49 +46,111 @@ def _quiet_mujoco_warnings() -> None:
         mujoco.set_mju_user_warning(lambda msg: _log.debug("MuJoCo: %s", msg))
 
 
+def _with_contact_sensors(scene: Scene) -> tuple[mujoco.MjModel, list, list]:
+    """The scene recompiled with contact sensors, and where their data sits:
+    ball: (kind, found column (position follows it), column to subtract or -1) and
+    nonfoot: (player, columns to add, columns to subtract)."""
+    ix, spec = scene.index, scene.spec.copy()
+    G, XB = mujoco.mjtObj.mjOBJ_GEOM, mujoco.mjtObj.mjOBJ_XBODY
+    rows: list[tuple[int, int, int]] = []  # (found column, row: ball kind k or K + player, sign)
+    col = 0
+
+    def sensor(objtype, obj, reftype, ref, data, row, sign=1):
+        nonlocal col
+        s = spec.add_sensor(type=mujoco.mjtSensor.mjSENS_CONTACT, objtype=objtype, objname=obj, reftype=reftype, refname=ref)
+        s.intprm[0], s.intprm[1], s.intprm[2] = data, 0, 1
+        rows.append((col, row, sign))
+        col += 1 + (3 if data & _POS else 0)
+
+    m0 = scene.model
+    name = lambda obj, i: mujoco.mj_id2name(m0, obj, int(i))  # noqa: E731
+    kind = CONTACT_KINDS.index
+    if ix.ball_geom >= 0:
+        for role, geoms in (("surface", ix.surface_geoms), ("net", ix.net_geoms), ("floor", ix.floor_geoms)):
+            for g in geoms:
+                sensor(G, "ball", G, name(G, g), _FOUND | _POS, kind(role))
+        for p, pl in enumerate(ix.players):
+            sensor(G, "ball", G, name(G, pl.racket_geom), _FOUND | _POS, kind(f"racket_{p}"))
+            if pl.body_ids.size:  # the pelvis subtree holds the racket too: subtract its count
+                sensor(G, "ball", XB, name(mujoco.mjtObj.mjOBJ_BODY, pl.body_ids[0]), _FOUND | _POS, kind(f"body_{p}"))
+                sensor(G, "ball", G, name(G, pl.racket_geom), _FOUND, kind(f"body_{p}"), -1)
+    for p, pl in enumerate(ix.players):
+        if not pl.body_ids.size:
+            continue
+        for g in ix.ground_geoms:
+            for b, sign in ((0, 1), (3, -1), (7, -1)):  # Pelvis subtree minus L_Ankle, R_Ankle subtrees
+                sensor(XB, name(mujoco.mjtObj.mjOBJ_BODY, pl.body_ids[b]), G, name(G, g), _FOUND, _K + p, sign)
+    model = spec.compile()
+    if (model.nq, model.nv, model.nu, model.nbody, model.ngeom) != (m0.nq, m0.nv, m0.nu, m0.nbody, m0.ngeom):
+        raise SimulationError("adding contact sensors changed the model layout")
+    ball, nonfoot = [], []
+    for k in range(_K):
+        plus = [c for c, row, sign in rows if row == k and sign > 0]
+        minus = [c for c, row, sign in rows if row == k and sign < 0]
+        for c in plus:  # one geom per kind (several surface geoms would each get an entry)
+            ball.append((k, c, minus[0] if minus else -1))
+    for p in range(ix.num_players):
+        plus = [c for c, row, sign in rows if row == _K + p and sign > 0]
+        minus = [c for c, row, sign in rows if row == _K + p and sign < 0]
+        if plus:
+            nonfoot.append((p, plus, minus))
+    return model, ball, nonfoot
+
+
+class _World:
+    """Cached numpy views into one MjData (each attribute access otherwise builds a new array)."""
+
+    __slots__ = ("d", "qpos", "qvel", "ctrl", "xpos", "xquat", "cvel", "subcom", "sd", "warn")
+
+    def __init__(self, d: mujoco.MjData):
+        self.d = d
+        self.qpos, self.qvel, self.ctrl, self.xpos, self.xquat = d.qpos, d.qvel, d.ctrl, d.xpos, d.xquat
+        self.cvel, self.subcom, self.sd, self.warn = d.cvel, d.subtree_com, d.sensordata, d.warning.number
+
+
 class MujocoBackend:
-    """``PhysicsBackend`` over ``num_worlds`` MjData of one scene, on ``threads`` threads (default: torch.get_num_threads())."""
+    """``PhysicsBackend`` over ``num_worlds`` MjData of one scene, on ``threads`` threads
+    (default: ``torch.get_num_threads()``). Deterministic: same states and ctrl, same result,
+    whatever the thread count."""
 
     def __init__(self, scene: Scene, num_worlds: int, threads: int | None = None):
         if num_worlds < 1:
             raise SimulationError(f"num_worlds must be >= 1, found {num_worlds}")
         _quiet_mujoco_warnings()
         self.scene = scene
-        self.index = ix = scene.index
-        self.model = scene.model
+        self.index: SceneIndex = scene.index
+        ix = self.index
+        self.model, self._ball_cols, self._nonfoot_cols = _with_contact_sensors(scene)
+        m = self.model
         self.num_worlds = N = num_worlds
         self.num_players = P = ix.num_players
         self.device = torch.device("cpu")
         threads = max(1, min(threads or (torch.get_num_threads() or 1), N))
-        self._models = [self.model] + [copy.deepcopy(self.model) for _ in range(threads - 1)]
+        self._models = [m] + [copy.deepcopy(m) for _ in range(threads - 1)]
         self._chunks = [range(t * N // threads, (t + 1) * N // threads) for t in range(threads)]
         self._pool = ThreadPoolExecutor(threads, thread_name_prefix="mjstep") if threads > 1 else None
-        self.datas = [scene.make_data() for _ in range(N)]
-        m = self.model
-        self._nu = m.nu
+        self.datas = [mujoco.MjData(m) for _ in range(N)]
+        self._w = [_World(d) for d in self.datas]
         self._na = ix.actuators_per_player
         if m.nu != P * self._na:
             raise SimulationError(f"model has {m.nu} actuators, expected {P} x {self._na}")
         self._dt = scene.preset.physics.timestep
-        self._setup_contact_tables()
         self._setup_ball_refine()
-        self._body_idx = np.concatenate([p.body_ids for p in ix.players]) if ix.players and not ix.kinematic else np.zeros(0, np.int64)
+        self._body_idx = np.concatenate([p.body_ids for p in ix.players]) if P and not ix.kinematic else np.zeros(0, np.int64)
         self._racket_idx = np.array([p.racket_body for p in ix.players if p.racket_body >= 0], dtype=np.int64)
         if self._racket_idx.size not in (0, P):
             raise SimulationError("either every player or none has a racket")
         self._sel = np.concatenate([self._body_idx, self._racket_idx]).astype(np.int64)
         self._sel_root = m.body_rootid[self._sel]
+        self._contact_codes = self._pair_codes()
 
         f8 = np.float64
         self._ctrl = np.zeros((N, m.nu), f8)
-        self._qpos = np.zeros((N, m.nq), f8)
-        self._qvel = np.zeros((N, m.nv), f8)
-        self._xpos = np.zeros((N, m.nbody, 3), f8)
-        self._xquat = np.zeros((N, m.nbody, 4), f8)
-        self._cvel = np.zeros((N, m.nbody, 6), f8)
-        self._subcom = np.zeros((N, m.nbody, 3), f8)
+        self._qpos, self._qvel = np.zeros((N, m.nq), f8), np.zeros((N, m.nv), f8)
+        self._xpos, self._xquat = np.zeros((N, m.nbody, 3), f8), np.zeros((N, m.nbody, 4), f8)
+        self._cvel, self._subcom = np.zeros((N, m.nbody, 6), f8), np.zeros((N, m.nbody, 3), f8)
         nb = 24 if (P and not ix.kinematic) else 0
-        self._b = {
+        self._b = b = {
             "body_pos": np.zeros((N, P, nb, 3), f8), "body_quat": np.zeros((N, P, nb, 4), f8),
             "body_linvel": np.zeros((N, P, nb, 3), f8), "body_angvel": np.zeros((N, P, nb, 3), f8),
             "racket_pos": np.zeros((N, P, 3), f8), "racket_quat": np.zeros((N, P, 4), f8),
@@ -90,45 +161,27 @@ class MujocoBackend:
             "nonfoot_floor_contact": np.zeros((N, P), bool),
             "time": np.zeros(N, f8), "unstable": np.zeros(N, bool),
         }
+        self._hit, self._hit_pos, self._hit_sub = b["ball_contact"], b["ball_contact_pos"], b["ball_contact_substep"]
+        self._nonfoot, self._unstable, self._time = b["nonfoot_floor_contact"], b["unstable"], b["time"]
         self._warned = np.zeros(N, bool)
         self.trace: list[np.ndarray] | None = None
         """Set to a list to record world 0's (time, ball x, y, z) after every physics step (diagnostics)."""
-        self._state = WorldState(
-            qpos=torch.from_numpy(self._qpos), qvel=torch.from_numpy(self._qvel),
-            **{k: torch.from_numpy(v) for k, v in self._b.items()},
-        )
+        self._state = WorldState(qpos=torch.from_numpy(self._qpos), qvel=torch.from_numpy(self._qvel),
+                                 **{k: torch.from_numpy(v) for k, v in b.items()})
         for w in range(N):
+            mujoco.mj_resetDataKeyframe(m, self.datas[w], 0)
+            mujoco.mj_forward(m, self.datas[w])
             self._gather(w)
         self._derive()
 
-    # ---- lookup tables -------------------------------------------------------------------
-    def _setup_contact_tables(self) -> None:
-        """pair code per (geom1, geom2): 1..K ball contact of kind k-1; K+1+p non-foot ground of player p."""
-        ix, ng = self.index, self.model.ngeom
-        code = np.zeros((ng, ng), np.int16)
-        if ix.ball_geom >= 0:
-            kinds = {"surface": ix.surface_geoms, "net": ix.net_geoms, "floor": ix.floor_geoms}
-            for p, pl in enumerate(ix.players):
-                kinds[f"racket_{p}"] = np.array([pl.racket_geom])
-                kinds[f"body_{p}"] = pl.body_geoms
-            for name, geoms in kinds.items():
-                for g in geoms:
-                    code[ix.ball_geom, g] = code[g, ix.ball_geom] = CONTACT_KINDS.index(name) + 1
-        for p, pl in enumerate(ix.players):
-            nonfoot = np.setdiff1d(pl.body_geoms, pl.foot_geoms)
-            for g in ix.ground_geoms:
-                code[nonfoot, g] = code[g, nonfoot] = _K + 1 + p
-        self._code = code
-
+    # ---- ball pieces -------------------------------------------------------------------------
     def _setup_ball_refine(self) -> None:
-        ix, sc, ph = self.index, self.scene.preset.scene, self.scene.preset.physics
+        ix, sc, ph, m = self.index, self.scene.preset.scene, self.scene.preset.physics, self.model
         self._has_ball = ix.ball_body >= 0
         if not self._has_ball:
             return
-        m = self.model
         self._bq, self._bv = ix.ball_qpos.start, ix.ball_qvel.start
-        # static obstacles as axis-aligned boxes (centre, half size); planes as z-levels
-        boxes, planes = [], []
+        boxes, planes = [], []  # static obstacles: axis-aligned boxes (centre, half size), planes (z)
         for g in np.concatenate([ix.surface_geoms, ix.net_geoms, ix.floor_geoms]):
             if m.geom_type[g] == mujoco.mjtGeom.mjGEOM_PLANE:
                 planes.append(float(m.geom_pos[g, 2]))
@@ -139,18 +192,18 @@ class MujocoBackend:
         self._r = sc.ball.radius
         self._look = ph.ball_lookahead * ph.timestep
         self._gdt = float(np.linalg.norm(m.opt.gravity)) * ph.timestep
-        self._racket_speed_cap = 100.0  # m/s; only skips the velocity query for far-away rackets
         self._travel = ph.ball_refine_travel * sc.ball.radius
         self._min_pieces = max(1, math.ceil(ph.timestep / ph.ball_contact_dt - 1e-9))
         self._max_pieces = ph.ball_refine_max
+        self._racket_speed_cap = 100.0  # m/s; only skips the velocity query for far-away rackets
 
-    def _pieces(self, m: mujoco.MjModel, d: mujoco.MjData, vel6: np.ndarray) -> int:
+    def _pieces(self, m: mujoco.MjModel, wv: _World, vel6: np.ndarray) -> int:
         """How many pieces the next physics step needs for the ball (1 = it cannot touch anything).
 
         Closing speed towards planes and boxes is the velocity component along the shortest gap
         (plus what gravity adds in one step); towards a racket, a bound: ball speed + face speed.
         """
-        q, v, r = d.qpos, d.qvel, self._r
+        q, v, r = wv.qpos, wv.qvel, self._r
         bx, by, bz = q[self._bq], q[self._bq + 1], q[self._bq + 2]
         vx, vy, vz = v[self._bv], v[self._bv + 1], v[self._bv + 2]
         speed = math.sqrt(vx * vx + vy * vy + vz * vz)
@@ -175,13 +228,13 @@ class MujocoBackend:
             c = g - (vx * dx + vy * dy + vz * dz) / gap
             if c > 0.0 and gap - r < look * c:
                 closing = max(closing, c)
-        xpos = d.xpos
+        xpos = wv.xpos
         for body, radius in self._rackets:
             rx, ry, rz = xpos[body]
             gap = math.sqrt((bx - rx) ** 2 + (by - ry) ** 2 + (bz - rz) ** 2) - r - radius
             if gap > look * (speed + self._racket_speed_cap):
                 continue  # too far even for the fastest swing
-            mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_XBODY, body, vel6, 0)
+            mujoco.mj_objectVelocity(m, wv.d, mujoco.mjtObj.mjOBJ_XBODY, body, vel6, 0)
             rel = speed + math.sqrt(vel6[3] ** 2 + vel6[4] ** 2 + vel6[5] ** 2) + radius * math.sqrt(vel6[0] ** 2 + vel6[1] ** 2 + vel6[2] ** 2)
             if gap < look * rel:
                 closing = max(closing, rel)
@@ -189,97 +242,109 @@ class MujocoBackend:
             return 1
         return min(self._max_pieces, max(self._min_pieces, math.ceil(closing * self._dt / self._travel)))
 
-    # ---- stepping --------------------------------------------------------------------------
-    def _contacts(self, w: int, d: mujoco.MjData, s: int) -> None:
-        n = d.ncon
-        if not n:
-            return
-        con = d.contact
-        g = con.geom
-        codes = self._code[g[:, 0], g[:, 1]]
-        hits = np.flatnonzero(codes)
-        if not hits.size:
-            return
-        b = self._b
-        for i in hits:
-            c = int(codes[i])
-            if c <= _K:
-                k = c - 1
-                if not b["ball_contact"][w, k]:
-                    b["ball_contact"][w, k] = True
-                    b["ball_contact_pos"][w, k] = con.pos[i]
-                    b["ball_contact_substep"][w, k] = s
-            else:
-                b["nonfoot_floor_contact"][w, c - _K - 1] = True
+    # ---- contacts ----------------------------------------------------------------------------
+    def _pair_codes(self) -> np.ndarray:
+        """Geom-pair lookup for the rare exact scan: 1..K ball kind k-1 (body kinds exclude the racket)."""
+        ix, ng = self.index, self.model.ngeom
+        code = np.zeros((ng, ng), np.int16)
+        if ix.ball_geom >= 0:
+            kinds = {"surface": ix.surface_geoms, "net": ix.net_geoms, "floor": ix.floor_geoms}
+            for p, pl in enumerate(ix.players):
+                kinds[f"racket_{p}"] = np.array([pl.racket_geom])
+                kinds[f"body_{p}"] = pl.body_geoms
+            for name, geoms in kinds.items():
+                for g in geoms:
+                    code[ix.ball_geom, g] = code[g, ix.ball_geom] = CONTACT_KINDS.index(name) + 1
+        return code
 
+    def _record(self, w: int, wv: _World, s: int) -> None:
+        """After a physics step: note first ball contacts per kind and non-foot ground contacts.
+        Plain Python on the sensor list: for a handful of numbers it beats numpy calls."""
+        sd = wv.sd.tolist()
+        for k, col, minus in self._ball_cols:
+            if sd[col] - (sd[minus] if minus >= 0 else 0.0) > 0.5 and not self._hit[w, k]:
+                self._record_ball(w, wv, s, k, col, minus >= 0 and sd[minus] > 0.5)
+        for p, plus, minus in self._nonfoot_cols:
+            if sum(sd[c] for c in plus) - sum(sd[c] for c in minus) > 0.5:
+                self._nonfoot[w, p] = True
+
+    def _record_ball(self, w: int, wv: _World, s: int, k: int, col: int, also_racket: bool) -> None:
+        self._hit[w, k] = True
+        self._hit_sub[w, k] = s
+        if also_racket:  # racket and body at once: the subtree sensor's position may be the racket's
+            self._hit_pos[w, k] = self._scan_pos(wv.d, k)
+        else:
+            self._hit_pos[w, k] = wv.sd[col + 1:col + 4]
+
+    def _scan_pos(self, d: mujoco.MjData, k: int) -> np.ndarray:
+        g = d.contact.geom
+        i = np.flatnonzero(self._contact_codes[g[:, 0], g[:, 1]] == k + 1)
+        return d.contact.pos[i[0]].copy()
+
+    # ---- stepping ----------------------------------------------------------------------------
     def _step_chunk(self, t: int) -> None:
         m = self._models[t]
         dt, nsub, ball = self._dt, self.index.n_substeps, self._has_ball
         vel6 = np.zeros(6)
         trace = self.trace if ball else None
+        step, record, unstable = mujoco.mj_step, self._record, self._unstable
         for w in self._chunks[t]:
-            if self._b["unstable"][w]:
+            if unstable[w]:
                 continue
-            d = self.datas[w]
-            d.ctrl[:] = self._ctrl[w]
+            wv = self._w[w]
+            d = wv.d
+            wv.ctrl[:] = self._ctrl[w]
             for s in range(nsub):
-                k = self._pieces(m, d, vel6) if ball else 1
-                if k == 1:
-                    mujoco.mj_step(m, d)
-                    self._contacts(w, d, s)
-                    if trace is not None and w == 0:
-                        trace.append(np.r_[d.time, d.qpos[self._bq:self._bq + 3]])
-                else:
+                k = self._pieces(m, wv, vel6) if ball else 1
+                if k > 1:
                     m.opt.timestep = dt / k
-                    for _ in range(k):
-                        mujoco.mj_step(m, d)
-                        self._contacts(w, d, s)
-                        if trace is not None and w == 0:
-                            trace.append(np.r_[d.time, d.qpos[self._bq:self._bq + 3]])
+                for _ in range(k):
+                    step(m, d)
+                    record(w, wv, s)
+                    if trace is not None and w == 0:
+                        trace.append(np.r_[d.time, wv.qpos[self._bq:self._bq + 3]])
+                if k > 1:
                     m.opt.timestep = dt
             self._gather(w)
 
     def step(self, ctrl: torch.Tensor | None) -> None:
         """Set PD targets ``[N, P, 69]`` and advance one control step (see ``PhysicsBackend``)."""
         N, P = self.num_worlds, self.num_players
-        if self._nu:
+        if self.model.nu:
             if ctrl is None or tuple(ctrl.shape) != (N, P, self._na):
                 raise SimulationError(f"ctrl must have shape {(N, P, self._na)}, found {None if ctrl is None else tuple(ctrl.shape)}")
             np.copyto(self._ctrl, ctrl.detach().to("cpu", torch.float64).reshape(N, -1).numpy())
         elif ctrl is not None and ctrl.numel():
             raise SimulationError(f"this scene has no actuators; ctrl must be None or [N, P, 0], found {tuple(ctrl.shape)}")
-        b = self._b
-        b["ball_contact"][:] = False
-        b["ball_contact_pos"][:] = 0.0
-        b["ball_contact_substep"][:] = -1
-        b["nonfoot_floor_contact"][:] = False
+        self._hit.fill(False)
+        self._hit_pos.fill(0.0)
+        self._hit_sub.fill(-1)
+        self._nonfoot.fill(False)
         if self._pool is None:
             self._step_chunk(0)
         else:
             list(self._pool.map(self._step_chunk, range(len(self._chunks))))
         self._derive()
 
-    # ---- state -----------------------------------------------------------------------------
+    # ---- state -------------------------------------------------------------------------------
     def _gather(self, w: int) -> None:
-        d = self.datas[w]
-        self._qpos[w] = d.qpos
-        self._qvel[w] = d.qvel
-        self._xpos[w] = d.xpos
-        self._xquat[w] = d.xquat
-        self._cvel[w] = d.cvel
-        self._subcom[w] = d.subtree_com
-        self._b["time"][w] = d.time
-        warn = d.warning.number
-        if warn.any():
+        wv = self._w[w]
+        self._qpos[w] = wv.qpos
+        self._qvel[w] = wv.qvel
+        self._xpos[w] = wv.xpos
+        self._xquat[w] = wv.xquat
+        self._cvel[w] = wv.cvel
+        self._subcom[w] = wv.subcom
+        self._time[w] = wv.d.time
+        if any(wv.warn.tolist()):
             self._warned[w] = True
-            for i in np.flatnonzero(warn):
-                d.warning[i].number = 0
+            wv.warn[:] = 0
 
     def _derive(self) -> None:
         """Vectorised over worlds: body/racket poses and origin velocities, ball, instability."""
         b, sel = self._b, self._sel
         if sel.size:
-            N, P = self.num_worlds, self.num_players
+            N = self.num_worlds
             # cvel = [omega, v] with v the velocity of the point at the root's subtree com
             cv = self._cvel[:, sel]
             w, v = cv[..., :3], cv[..., 3:]
@@ -302,7 +367,7 @@ class MujocoBackend:
             b["ball_pos"][:] = self._qpos[:, self._bq:self._bq + 3]
             b["ball_vel"][:] = self._qvel[:, self._bv:self._bv + 3]
         finite = np.isfinite(self._qpos).all(1) & np.isfinite(self._qvel).all(1)
-        np.logical_or(b["unstable"], ~finite | self._warned, out=b["unstable"])
+        np.logical_or(self._unstable, ~finite | self._warned, out=self._unstable)
 
     def state(self) -> WorldState:
         """The (shared, in-place updated) state after the last step/write/reset."""
@@ -315,12 +380,11 @@ class MujocoBackend:
         return ids
 
     def _clear(self, w: int) -> None:
-        b = self._b
-        b["ball_contact"][w] = False
-        b["ball_contact_pos"][w] = 0.0
-        b["ball_contact_substep"][w] = -1
-        b["nonfoot_floor_contact"][w] = False
-        b["unstable"][w] = False
+        self._hit[w] = False
+        self._hit_pos[w] = 0.0
+        self._hit_sub[w] = -1
+        self._nonfoot[w] = False
+        self._unstable[w] = False
         self._warned[w] = False
 
     def write_state(self, world_ids, qpos: torch.Tensor, qvel: torch.Tensor) -> None:
