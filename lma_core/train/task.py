@@ -371,9 +371,10 @@ def build_amp(cfg: AMPConfig, dt: float, seed: int) -> AMPStyle:
     return AMPStyle(cfg, bank, seed, source)
 
 
-PROGRESS_KEYS = ("charts/reward", "charts/hit_rate", "charts/return_rate", "charts/fall_rate", "charts/J")
+PROGRESS_KEYS = ("charts/reward_task", "charts/hit_rate", "charts/return_rate", "charts/fall_rate", "charts/J")
+"""Shown on the progress line (``charts/reward`` would include PPO's truncation bootstrap)."""
 CURVE_KEYS = ("eval/J", "eval/hit_rate", "eval/return_rate", "eval/landing_error", "eval/fall_rate",
-              "charts/landing_error", "charts/episode_return", "charts/reward_task", "charts/reward_amp",
+              "charts/landing_error", "charts/episode_return", "charts/reward_amp",
               "charts/amp_reward_real", "losses/amp_d_real", "losses/amp_d_fake", "losses/value", "charts/sps")
 
 
