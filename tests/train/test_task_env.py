@@ -68,3 +68,32 @@ def test_cli_train_resume_and_evaluate(tmp_path):
     bad = cli.invoke(app, ["train", "task", "--sport", "tennis", "--preset", "task_table_tennis_cpu",
                            "--random-prior", "prior_cpu", "--out", str(tmp_path / "x")])
     assert bad.exit_code == 2 and "--sport tennis" in bad.output
+
+
+@pytest.mark.slow
+def test_tennis_with_amp_on_the_real_env(tmp_path):
+    from tests.train.test_amp import _glide_library
+
+    from lma_core.train.amp import AMPConfig
+    from lma_core.train.config import PPOConfig, RunConfig
+    from lma_core.train.task import TaskConfig, TaskEnvConfig, TaskNetConfig, TaskTrainer
+
+    lib_path = tmp_path / "lib.npz"
+    _glide_library(tmp_path)  # writes tmp_path / "lib.npz"
+    prior = save_random_prior(tmp_path / "prior", VAEConfig(encoder_hidden=(32,), decoder_hidden=(64, 32),
+                                                            prior_hidden=(32,)))
+    cfg = TaskConfig(prior=str(prior), ppo=PPOConfig(init_log_std=-1.0, clip_actions=0.0, horizon=8, minibatch_size=64),
+                     run=RunConfig(torch_threads=1, eval_episodes=2),
+                     env=TaskEnvConfig(sport="tennis", num_envs=8, physics_threads=1, eval_envs=2, eval_max_s=2.0),
+                     net=TaskNetConfig(actor_hidden=(32,), critic_hidden=(32,)),
+                     amp=AMPConfig(enabled=True, motion_lib=str(lib_path), clips=("002_07",), hidden=(32,),
+                                   minibatch_size=32, real_bank_size=256))
+    tr = TaskTrainer(cfg)
+    try:
+        m = tr.iteration()
+        assert {"losses/amp_total", "charts/reward_amp", "charts/reward_task"} <= set(m)
+        assert 0.0 <= m["charts/reward_amp"] <= 1.0
+        assert tr.meta()["amp"]["clips"] == ["cc_rig/002_07"]
+        assert "eval/J" in tr.evaluate()
+    finally:
+        tr.env.env.close()
