@@ -33,7 +33,8 @@ def cores() -> int:
 
 
 def mj_step_profile(sport: str, num_players: int, contacts: str = "sport", steps: int = 600) -> dict:
-    """Microseconds per mj_step of one world and MuJoCo's per-stage timers (us per step)."""
+    """Microseconds per mj_step of one world and MuJoCo's per-stage timers (us per step, wall
+    clock, so inflated on a loaded machine; ``timer_share_of_step`` is the steadier view)."""
     preset = load_sport(sport, [f"physics.contact_filter={contacts}"])
     scene = build_scene(preset, num_players=num_players, with_ball=False)
     m, d = scene.model, scene.make_data()
@@ -49,8 +50,10 @@ def mj_step_profile(sport: str, num_players: int, contacts: str = "sport", steps
     for name in _TIMERS:
         t = d.timer[getattr(mujoco.mjtTimer, f"mjTIMER_{name}")]
         timers[name.lower()] = 1e6 * t.duration / max(t.number, 1) * (t.number / steps)
+    share = {k: v / timers["step"] for k, v in timers.items() if k != "step"} if timers["step"] else {}
     return {"sport": sport, "players": num_players, "contacts": contacts, "us_per_step_wall": 1e6 * wall / steps,
-            "us_per_step_cpu": 1e6 * cpu / steps, "timers_us_per_step": timers, "ncon": int(d.ncon), "nefc": int(d.nefc)}
+            "us_per_step_cpu": 1e6 * cpu / steps, "timers_us_per_step": timers, "timer_share_of_step": share,
+            "ncon": int(d.ncon), "nefc": int(d.nefc)}
 
 
 def _relaunch(be: MujocoBackend, preset, rng: np.random.Generator, ids: np.ndarray) -> None:

@@ -218,3 +218,12 @@ def test_bad_world_ids_and_state_shapes(tt2):
     with pytest.raises(SimulationError, match="write_state needs"):
         be.write_state(torch.tensor([0]), torch.zeros(1, 5), torch.zeros(1, 5))
     be.close()
+
+
+def test_bench_smoke():
+    from lma_core.sim import bench_sim
+
+    prof = bench_sim.mj_step_profile("table_tennis", 1, steps=20)
+    assert prof["us_per_step_cpu"] > 0 and 0 < prof["timer_share_of_step"]["constraint"] < 1
+    rate = bench_sim.control_step_rate("tennis", 2, threads=2, worlds=2, seconds=0.05, ball="in_play")
+    assert rate["control_steps_per_s"] > 0 and rate["unstable_worlds"] == 0

@@ -52,3 +52,20 @@ def test_statue_falls_with_phc_armature_at_this_timestep():
     """The measurement behind armature = 0.05 in the presets: 0.02 falls at dt 1/90."""
     r = pc.standing(load_sport("table_tennis", ["humanoid.armature=0.02"]))
     assert not r["ok"] and r["min_pelvis_height_m"] < 0.5
+
+
+def test_cli_check_physics_prints_json_and_fails_on_broken_physics():
+    import json
+
+    from typer.testing import CliRunner
+
+    from lma_core.cli.main import app
+
+    ok = CliRunner().invoke(app, ["check", "physics", "--sport", "table_tennis"])
+    assert ok.exit_code == 0, ok.output
+    doc = json.loads(ok.stdout)
+    assert doc["ok"] and doc["checks"][0]["rebound"]["ok"] and doc["checks"][0]["standing"]["ok"]
+    bad = CliRunner().invoke(app, ["check", "physics", "--sport", "table_tennis", "--set", "physics.ball_refine_max=1"])
+    assert bad.exit_code == 1 and not json.loads(bad.stdout)["checks"][0]["no_tunnelling"]["ok"]
+    typo = CliRunner().invoke(app, ["check", "physics", "--sport", "table_tennis", "--set", "physics.timestepp=1"])
+    assert typo.exit_code == 2
