@@ -125,7 +125,7 @@ class SceneConfig:
     """Half thickness (m) of the net's collision box."""
     floor_half_size: float = 20.0
     """Half size of the floor plane (m)."""
-    player_start: tuple[tuple[float, float], tuple[float, float]] = ((-3.37, 0.0), (3.37, 0.0))
+    player_start: tuple[tuple[float, float], tuple[float, float]] = ((-2.0, 0.0), (2.0, 0.0))
     """Pelvis (x, y) of player 0 (facing +x) and player 1 (facing -x) in the initial keyframe."""
     ball: BallConfig = field(default_factory=BallConfig)
     """The ball."""
