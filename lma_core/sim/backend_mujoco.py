@@ -13,8 +13,9 @@ is touching, or closing on, the table, net, floor or a racket within ``ball_look
 travel, that physics step is split into pieces short enough that (a) the ball moves at most
 ``ball_refine_travel`` radii per piece relative to the obstacle and (b) pieces are no longer
 than ``ball_contact_dt``, so the stiff ball contacts resolve every bounce and hit instead of
-tunnelling. Pieces keep the same ctrl; each thread owns a copy of the model so it can change
-the timestep.
+tunnelling. Near a player's body parts the step is split just enough that the ball moves less
+than its radius per piece, so a touch of a hand or arm (the fault rule) is not stepped over.
+Pieces keep the same ctrl; each thread owns a copy of the model so it can change the timestep.
 """
 
 from __future__ import annotations
@@ -100,12 +101,13 @@ def _with_contact_sensors(scene: Scene) -> tuple[mujoco.MjModel, list, list]:
 class _World:
     """Cached numpy views into one MjData (each attribute access otherwise builds a new array)."""
 
-    __slots__ = ("d", "qpos", "qvel", "ctrl", "xpos", "xquat", "cvel", "subcom", "sd", "warn")
+    __slots__ = ("d", "qpos", "qvel", "ctrl", "xpos", "xquat", "cvel", "subcom", "sd", "warn", "geom_xpos")
 
     def __init__(self, d: mujoco.MjData):
         self.d = d
         self.qpos, self.qvel, self.ctrl, self.xpos, self.xquat = d.qpos, d.qvel, d.ctrl, d.xpos, d.xquat
         self.cvel, self.subcom, self.sd, self.warn = d.cvel, d.subtree_com, d.sensordata, d.warning.number
+        self.geom_xpos = d.geom_xpos
 
 
 class MujocoBackend:
@@ -196,6 +198,10 @@ class MujocoBackend:
         self._min_pieces = max(1, math.ceil(ph.timestep / ph.ball_contact_dt - 1e-9))
         self._max_pieces = ph.ball_refine_max
         self._racket_speed_cap = 100.0  # m/s; only skips the velocity query for far-away rackets
+        self._bodies = [(int(p.body_ids[0]), p.body_geoms, m.geom_rbound[p.body_geoms].copy())
+                        for p in ix.players if p.body_ids.size]
+        # farthest a body geom's bounding sphere reaches from the pelvis, arms stretched (+ margin)
+        self._body_reach = 1.5
 
     def _pieces(self, m: mujoco.MjModel, wv: _World, vel6: np.ndarray) -> int:
         """How many pieces the next physics step needs for the ball (1 = it cannot touch anything).
@@ -238,9 +244,26 @@ class MujocoBackend:
             rel = speed + math.sqrt(vel6[3] ** 2 + vel6[4] ** 2 + vel6[5] ** 2) + radius * math.sqrt(vel6[0] ** 2 + vel6[1] ** 2 + vel6[2] ** 2)
             if gap < look * rel:
                 closing = max(closing, rel)
+        body = self._body_pieces(wv, bx, by, bz, speed) if self._bodies else 1
         if closing == 0.0:
-            return 1
-        return min(self._max_pieces, max(self._min_pieces, math.ceil(closing * self._dt / self._travel)))
+            return body
+        return min(self._max_pieces, max(body, self._min_pieces, math.ceil(closing * self._dt / self._travel)))
+
+    def _body_pieces(self, wv: _World, bx: float, by: float, bz: float, speed: float) -> int:
+        """Pieces so the ball cannot step over a body part (hands and forearms are thinner than
+        one step of a fast ball): its travel per piece stays under its radius. Bodies are
+        bounding spheres of their geoms; their own speed is ignored (a swinging hand is next to
+        the racket, which is handled above)."""
+        reach = self._look * speed
+        xpos, pieces = wv.xpos, 1
+        for pelvis, geoms, rbound in self._bodies:
+            px, py, pz = xpos[pelvis]
+            if math.sqrt((bx - px) ** 2 + (by - py) ** 2 + (bz - pz) ** 2) - self._r > self._body_reach + reach:
+                continue
+            gap = np.sqrt(((wv.geom_xpos[geoms] - (bx, by, bz)) ** 2).sum(1)) - rbound - self._r
+            if gap.min() < reach:
+                pieces = max(pieces, min(self._max_pieces, math.ceil(speed * self._dt / self._r)))
+        return pieces
 
     # ---- contacts ----------------------------------------------------------------------------
     def _pair_codes(self) -> np.ndarray:

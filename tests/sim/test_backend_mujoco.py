@@ -227,3 +227,20 @@ def test_bench_smoke():
     assert prof["us_per_step_cpu"] > 0 and 0 < prof["timer_share_of_step"]["constraint"] < 1
     rate = bench_sim.control_step_rate("tennis", 2, threads=2, worlds=2, seconds=0.05, ball="in_play")
     assert rate["control_steps_per_s"] > 0 and rate["unstable_worlds"] == 0
+
+
+def _fire_at_hand(preset, speed, phase):
+    sc = build_scene(preset, num_players=1)
+    be = MujocoBackend(sc, 1, threads=1)
+    hand = be.datas[0].geom_xpos[sc.index.players[0].body_geoms[18]].copy()  # L_Hand box, arm stretched sideways
+    flags, _, _ = _throw(be, hand + [0, 0, 0.5 + phase * speed * sc.index.timestep / 4], (0, 0, -speed), 4)
+    be.close()
+    return bool(flags[:, contact_kind("body_0")].any())
+
+
+def test_fast_tennis_ball_cannot_step_over_a_hand():
+    """25 m/s = 28 cm per physics step against a 3.3 cm thick hand: found only thanks to ball substeps."""
+    tennis = load_sport("tennis")
+    assert all(_fire_at_hand(tennis, 25.0, k) for k in range(4))
+    coarse = load_sport("tennis", ["physics.ball_refine_max=1"])
+    assert not all(_fire_at_hand(coarse, 25.0, k) for k in range(4))
