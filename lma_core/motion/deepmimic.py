@@ -8,7 +8,8 @@ shoulder, left elbow: 44 numbers. The world is Y-up in metres, the humanoid face
 right side toward +z. Only the file is read: pybullet's simulator is never imported.
 
 The skeleton below is ``pybullet_data/humanoid/humanoid.urdf`` (joint origins) times the 0.25
-``globalScaling`` pybullet loads it with; its zero pose stands upright with the arms down.
+``globalScaling`` pybullet loads it with; its zero pose stands upright with the arms down. The
+floor is y = 0 and the feet are the URDF's foot boxes, so retargeting keeps foot heights exact.
 """
 
 from __future__ import annotations
@@ -53,6 +54,11 @@ _END_SITES = {
     "right_wrist": (0.0, -0.3, 0.0),    # the hand continues the forearm
     "left_wrist": (0.0, -0.3, 0.0),
 }
+
+
+_FOOT_BOX = np.array([0.18, -0.09, 0.0]) + np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)]) \
+    * np.array([0.708, 0.22, 0.36]) / 2
+"""Corners of the URDF's foot collision box (centre (0.18, -0.09, 0), size 0.708 x 0.22 x 0.36) in the ankle frame."""
 
 
 def _quat_to_matrix(q: np.ndarray) -> np.ndarray:
@@ -142,5 +148,6 @@ def read_deepmimic(path: str | Path) -> SourceMotion:
         joint_names=tuple(names), parents=tuple(p for _, p, _, _ in _JOINTS), offsets=offsets,
         local_rot=local_rot, local_pos=local_pos, fps=snap_fps(1.0 / dt),
         end_sites={names.index(k): np.array(v) * _SCALE for k, v in _END_SITES.items()},
-        up_axis="+y", unit_scale=1.0, warnings=tuple(warnings),
+        up_axis="+y", unit_scale=1.0, warnings=tuple(warnings), floor=0.0,
+        foot_points={names.index(a): _FOOT_BOX * _SCALE for a in ("right_ankle", "left_ankle")},
     )

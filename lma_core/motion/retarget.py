@@ -12,9 +12,8 @@ points along its parent's +Y. There the bone direction still fixes A_j up to a t
 bone, and the twist is chosen to make the joint's SMPL local rotation smallest on average over
 the clip (the mocap actor stands mostly near a neutral pose). Which path ran is in the warnings.
 
-Root motion: horizontal displacement scales by SMPL leg length / source leg length; the height
-is set per frame so that SMPL's lowest sole point is as high above the floor as the source's
-(scaled), which puts the feet on the floor without flattening jumps.
+Root motion: SMPL's hip centre follows the source's, scaled by SMPL leg length / source leg
+length; then :mod:`lma_core.motion.floor` puts the feet on the floor where they stand still.
 """
 
 from __future__ import annotations
@@ -43,6 +42,8 @@ class RetargetConfig:
     """Scale root motion by SMPL leg length / source leg length (False: keep the source's metres)."""
     floor: FloorConfig = FloorConfig()
     """Floor placement and facing (shared with the SMPL-file importers)."""
+    use_source_floor: bool = True
+    """When the format knows its feet and floor (DeepMimic), keep the source's foot heights exactly."""
     rest_tolerance_deg: float = 60.0
     """A rest pose whose legs or spine deviate more than this from SMPL's is not a usable T-pose."""
     upright_rest_deg: float = 30.0
@@ -134,6 +135,16 @@ class _Retarget:
         self.meta["up_axis"] = up
 
     # -- motion -----------------------------------------------------------------------------
+    def _source_sole_height(self) -> np.ndarray | None:
+        """(F,) scaled height of the source's lowest foot point above its floor, if the format knows both."""
+        if not self.src.foot_points or self.src.floor is None or not self.cfg.use_source_floor:
+            return None
+        z = []
+        for i, pts in self.src.foot_points.items():
+            world = self.Ps[:, i, None, :] + np.einsum("fab,kb->fka", self.Gs[:, i], pts)
+            z.append((world @ self.C.T)[..., 2].min(axis=1))
+        return self.s * (np.min(z, axis=0) - self.src.floor)
+
     def run(self) -> SmplClip:
         aligner = RestAligner(self.src, self.S, self.Gs, self.Ps, self.C, self.s, self.cfg)
         A = aligner.align()
@@ -149,12 +160,16 @@ class _Retarget:
         local = glob.copy()
         for j in range(1, 24):
             local[:, j] = np.swapaxes(glob[:, SMPL_PARENTS[j]], -1, -2) @ glob[:, j]
-        root = self.s * (self.Ps[:, self.S["pelvis"]] @ self.C.T)
+        # Place SMPL's hip centre on the source's (scaled): pelvis joints sit at different heights
+        # above the hips in different rigs (SMPL's 9 cm, cgspeed's and DeepMimic's none).
+        hips_src = 0.5 * (self.Ps[:, self.S["left_hip"]] + self.Ps[:, self.S["right_hip"]])
+        hip_offset = 0.5 * (SMPL_REST[SMPL_INDEX["left_hip"]] + SMPL_REST[SMPL_INDEX["right_hip"]])
+        root = self.s * (hips_src @ self.C.T) - glob[:, 0] @ hip_offset
         q_smpl = matrix_to_quat(torch.from_numpy(local)).numpy()
         q_body = continuous_quats(q_smpl[:, list(smpl.BODY_TO_SMPL)])
         if self.cfg.floor.canonical_start:
             q_body, root = face_plus_x(q_body, root)
-        root, info, warns = place_on_floor(q_body, root, self.src.fps, self.cfg.floor)
+        root, info, warns = place_on_floor(q_body, root, self.src.fps, self.cfg.floor, self._source_sole_height())
         self.meta.update(info)
         self.warnings += warns
         return SmplClip(name=self.src.name, fps=self.src.fps, local_rot=q_body, root_pos=root,

@@ -52,6 +52,10 @@ class SourceMotion:
     """World up axis if the format fixes it ('+y', '+z', ...); None = detect from the motion."""
     unit_scale: float | None = None
     """Metres per file unit if the format fixes it; None = detect from the skeleton's size."""
+    foot_points: dict[int, np.ndarray] = field(default_factory=dict)
+    """Joint index -> (k, 3) local points bounding that foot's sole, when the format knows its feet."""
+    floor: float | None = None
+    """Height of the floor along the up axis (file units) when the format fixes it; None = find it."""
     warnings: tuple[str, ...] = ()
     """Non-fatal problems found while reading."""
 

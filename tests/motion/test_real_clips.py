@@ -91,5 +91,5 @@ def test_deepmimic_clips() -> None:
     for f in files:
         src = read_deepmimic(f)
         stats = _check(f"deepmimic/{src.name}", src, SHIPPED["deepmimic"])
-        if src.name in ("walk", "punch"):
+        if src.name in ("walk", "punch", "kick", "dance_a"):  # the source feet stay on its floor there
             assert stats["foot_on_floor_frac"] >= 0.9, (src.name, stats)
