@@ -61,8 +61,10 @@ class HumanoidConfig:
 class ContactConfig:
     """Parameters of one kind of ball contact (an explicit MuJoCo ``<pair>``)."""
 
-    solref: tuple[float, float] = (-20000.0, -30.0)
-    """MuJoCo solref; negative values are (-stiffness, -damping) per unit mass, tuned to rebound rules."""
+    solref: tuple[float, float] = (0.01, 0.7)
+    """MuJoCo solref: (timeconst, dampratio), or (-stiffness, -damping) per unit mass. The
+    stiff negative form is only stable where the ball takes short steps (table, net, floor,
+    racket: see ``ball_contact_dt``); the presets tune each pair to the rebound rules."""
     solimp: tuple[float, float, float, float, float] = (0.0, 0.99, 0.01, 0.5, 2.0)
     """MuJoCo solimp (dmin, dmax, width, midpoint, power). The impedance ramps from 0 to 0.99 over
     the first centimetre of penetration, so the bounce barely depends on where between two
@@ -140,7 +142,7 @@ class SceneConfig:
     ball_floor: ContactConfig = field(default_factory=ContactConfig)
     """Ball vs the floor around the table (table tennis only)."""
     ball_body: ContactConfig = field(default_factory=ContactConfig)
-    """Ball vs any humanoid body geom (a fault)."""
+    """Ball vs any humanoid body geom (a fault): keep it in the (timeconst, dampratio) form."""
 
 
 @dataclass(frozen=True, kw_only=True)

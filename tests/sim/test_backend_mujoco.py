@@ -244,3 +244,22 @@ def test_fast_tennis_ball_cannot_step_over_a_hand():
     assert all(_fire_at_hand(tennis, 25.0, k) for k in range(4))
     coarse = load_sport("tennis", ["physics.ball_refine_max=1"])
     assert not all(_fire_at_hand(coarse, 25.0, k) for k in range(4))
+
+
+@pytest.mark.parametrize("sport", ["table_tennis", "tennis"])
+def test_ball_on_a_head_never_gains_speed(sport):
+    """Ball-body contacts run at whatever step the ball gets there: they must stay stable."""
+    sc = build_scene(load_sport(sport), num_players=1)
+    be = MujocoBackend(sc, 1, threads=1)
+    for drop, v0 in ((0.1, 0.0), (0.5, 0.0), (0.3, -5.0), (0.5, -12.0)):
+        be.reset_worlds(torch.arange(1))
+        top = be.state().body_pos[0, 0, 13].numpy() + [0, 0, 0.25]  # above the head box
+        _throw(be, top + [0, 0, drop], (0, 0, v0), 1)  # one step of flight (the drop takes longer)
+        impact = float(np.sqrt(v0**2 + 2 * 9.81 * drop))
+        touched, fastest_up = False, 0.0
+        for _ in range(12):
+            be.step(torch.zeros(1, 1, 69, dtype=torch.float64))
+            touched |= bool(be.state().ball_contact[0, contact_kind("body_0")])
+            fastest_up = max(fastest_up, float(be.state().ball_vel[0, 2]))
+        assert touched and fastest_up < 0.5 * impact
+    be.close()
