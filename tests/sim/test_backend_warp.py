@@ -234,3 +234,47 @@ def test_make_backend_warp_cpu(racket_scene):
     assert isinstance(be, WarpBackend) and be.device == torch.device("cpu")
     with pytest.raises(Exception, match="ctrl must be None"):
         be.step(torch.zeros(2, 2, 3))
+
+
+# ---- the GPU check script's paths that a CPU can run --------------------------------------------
+
+def _gpu_check(tmp_path, *args):
+    import json
+    import subprocess
+    import sys
+
+    from lma_core.sim.gpu_check import REPO
+
+    p = subprocess.run([sys.executable, "-m", "lma_core.sim.gpu_check", "--out", str(tmp_path), *args], cwd=REPO,
+                       capture_output=True, text=True, timeout=900)
+    return p.returncode, json.loads((tmp_path / "gpu_check.json").read_text()), p
+
+
+def test_gpu_check_respects_its_budget(tmp_path):
+    rc, doc, _ = _gpu_check(tmp_path, "--device", "cpu", "--worlds", "4", "--budget-s", "1")
+    assert rc == 0 and doc["ok"] and doc["elapsed_s"] < 60
+    assert doc["env"]["torch"] and doc["env"]["mujoco_warp"]
+    assert all(r.get("skipped") == "budget" for r in doc["cpu_backend"] + doc["warp"] + doc["raw_mjwarp"])
+    assert "budget" in doc["train"]["skipped"] or "flags" in doc["train"]["skipped"]
+
+
+@pytest.mark.skipif(torch.cuda.is_available(), reason="checks the message of a machine without CUDA")
+def test_gpu_check_without_cuda_fails_with_a_json_error(tmp_path):
+    rc, doc, p = _gpu_check(tmp_path, "--device", "cuda", "--worlds", "4", "--quick", "--budget-s", "20")
+    assert rc == 1 and not doc["ok"] and "Traceback" not in p.stdout
+    assert any("has no CUDA" in e["error"] for e in doc["errors"]), doc["errors"]
+    assert doc["warp"] == [] and "device not usable" in doc["train"]["skipped"]
+
+
+@pytest.mark.slow
+def test_gpu_check_cpu_dry_run_end_to_end(tmp_path):
+    """The command a GPU machine runs, on Warp's CPU device with 4 worlds (CI: ~2-4 min)."""
+    rc, doc, p = _gpu_check(tmp_path, "--device", "cpu", "--worlds", "4", "--quick")
+    assert rc == 0 and doc["ok"], (doc["errors"], p.stderr[-2000:])
+    measured = [r for r in doc["warp"] if "env_steps_per_s" in r]
+    assert {(r["ball"], tuple(r["overrides"])) for r in measured} == {(True, ()), (False, ()), (True, ("physics.ball_refine_max=1",))}
+    assert all(r["env_steps_per_s"] > 0 and r["unstable_worlds"] == 0 for r in measured)
+    assert doc["cpu_backend"][0]["control_steps_per_s"] > 0 and doc["raw_mjwarp"][0]["physics_steps_per_s"] > 0
+    train = doc["train"]
+    if "skipped" not in train:
+        assert train["checkpoints"] and train["metrics_last"], train
