@@ -24,7 +24,7 @@ from lma_core.train import checkpoint as ck
 from lma_core.train import runner
 from lma_core.train.config import PriorConfig
 from lma_core.train.losses import action_mse, ar1_latent_loss, beta_schedule, gaussian_kl
-from lma_core.train.tracker import data_hashes, eval_sets, load_library, load_tracker, make_env, split_clips
+from lma_core.train.tracker import data_hashes, eval_sets, success_score, load_library, load_tracker, make_env, split_clips
 from lma_core.train.tracking_env import TrackingEnv, evaluate_tracking
 
 
@@ -186,7 +186,7 @@ class PriorTrainer:
         out["eval/kl"] = float(gaussian_kl(mu_e, logvar_e, mu_p, logvar_p).mean())
         fr = prior_fall_rate(self._eval_env("standing", self.library, self.cfg.run.eval_episodes), self.vae, self.cfg.distill.eval_prior_s, self.cfg.distill.fall_height)
         out.update({f"eval/prior_{k}": v for k, v in fr.items()})
-        out["eval/train_success_score"] = 1000.0 * out["eval/train_success"] - out["eval/train_mpjpe_mm"]
+        out["eval/train_success_score"] = success_score(out, "train")
         self.vae.train()
         return out
 

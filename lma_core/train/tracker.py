@@ -70,6 +70,11 @@ def eval_sets(library, train_ids: torch.Tensor, holdout_lib, holdout_ids: torch.
     return sets
 
 
+def success_score(ev: dict[str, float], name: str) -> float:
+    """One number to pick the best checkpoint: success first, then progress, then MPJPE (mm)."""
+    return 1000.0 * ev[f"eval/{name}_success"] + 100.0 * ev[f"eval/{name}_progress"] - 0.1 * ev[f"eval/{name}_mpjpe_mm"]
+
+
 def data_hashes(cfg: TrackingEnvConfig) -> dict[str, str]:
     """SHA-256 of the motion libraries a run used (recorded in every checkpoint)."""
     out = {"motion_lib": ck.file_sha256(resolve_data_path(cfg.motion_lib))}
@@ -136,8 +141,7 @@ class TrackerTrainer:
                 self._eval_envs[name] = make_env(self.cfg.env, len(ids), lib, self.cfg.run.seed + 1, random_start=False)
             res = evaluate_tracking(self._eval_envs[name], pol, ids)
             out.update({f"eval/{name}_{k}": v for k, v in res.items()})
-        # One number to pick the best checkpoint: success first, MPJPE (mm) breaks ties.
-        out["eval/train_success_score"] = 1000.0 * out["eval/train_success"] - out["eval/train_mpjpe_mm"]
+        out["eval/train_success_score"] = success_score(out, "train")
         return out
 
     def arch(self) -> dict[str, Any]:

@@ -176,9 +176,11 @@ def evaluate_tracking(env: TrackingEnv, policy, clip_ids: Tensor) -> dict[str, f
     """Follow each clip from its start with ``policy(obs) -> action`` (deterministic).
 
     Success: the clip was followed to its end (or to ``max_episode_s``) without termination.
-    MPJPE: mean over every simulated frame of every clip (mm). Runs in batches of num_envs.
+    Progress: fraction of that span followed before termination, averaged over clips.
+    MPJPE: mean over every simulated frame of every clip (mm), i.e. over the frames followed.
+    Runs in batches of num_envs.
     """
-    succ, err, frames = 0, 0.0, 0
+    succ, err, frames, progress = 0, 0.0, 0, 0.0
     N = env.num_envs
     for start in range(0, len(clip_ids), N):
         batch = clip_ids[start:start + N]
@@ -206,6 +208,8 @@ def evaluate_tracking(env: TrackingEnv, policy, clip_ids: Tensor) -> dict[str, f
             alive &= ~(fail | finished)
             obs = env._obs(cur)
         succ += int(ok[:n].sum())
+        progress += float((f[:n].double() / limit[:n].clamp_min(1).double()).sum())
         err += float(e[:n].sum())
         frames += int(f[:n].sum())
-    return {"success": succ / max(len(clip_ids), 1), "mpjpe_mm": err / max(frames, 1)}
+    return {"success": succ / max(len(clip_ids), 1), "mpjpe_mm": err / max(frames, 1),
+            "progress": progress / max(len(clip_ids), 1)}

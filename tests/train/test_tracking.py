@@ -114,3 +114,14 @@ def test_clip_end_is_a_success_and_counters(env_factory):
     assert done_at == 15
     c = env.counters()
     assert c["success"] == 1.0 and c["mpjpe_mm"] < 50.0
+
+
+def test_evaluate_tracking_success_and_progress(env_factory):
+    from lma_core.train.tracking_env import evaluate_tracking
+
+    env = env_factory(2, kinds=("stand", "stand"), duration=0.5, action_mode="reference_residual")
+    good = evaluate_tracking(env, lambda o: torch.zeros(len(o), 69), torch.arange(2))
+    assert good["success"] == 1.0 and good["progress"] == 1.0 and good["mpjpe_mm"] < 50.0
+    # every PD target pi rad (knees 5) off the reference: the pose leaves the clip within frames
+    bad = evaluate_tracking(env, lambda o: torch.ones(len(o), 69), torch.arange(2))
+    assert bad["success"] == 0.0 and bad["progress"] < 0.5

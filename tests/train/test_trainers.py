@@ -29,7 +29,7 @@ def test_tracker_then_prior_end_to_end(tmp_path):
     lib = SyntheticLibrary(("wave", "stand"), 1.0)
     s = train_tracker(_tracker_cfg(action_mode="reference_residual", holdout_clips=["stand_1"]), tmp_path / "tr", library=lib)
     assert s["env_steps"] == 64
-    for k in ("eval/train_success", "eval/train_mpjpe_mm", "eval/holdout_success"):
+    for k in ("eval/train_success", "eval/train_mpjpe_mm", "eval/train_progress", "eval/holdout_success"):
         assert k in s["final_eval"], k
     pol, meta = load_tracker(tmp_path / "tr" / "final.json")
     assert meta["arch"]["action_mode"] == "reference_residual" and pol(torch.zeros(2, 934)).shape == (2, 69)
