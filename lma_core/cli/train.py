@@ -176,3 +176,17 @@ def task_speed(
         with tempfile.TemporaryDirectory() as tmp:
             prior_path = prepare_prior(cfg, sport, prior_ckpt, random_prior, tmp)
             print_json(measure_task_speed(cfg, prior_path, seconds))
+
+
+@app.command()
+def export(
+    src: Path = typer.Argument(..., help="Checkpoint to export (.json), e.g. a run's ckpt/step_*.json or best.json."),
+    out: Path = typer.Option(..., "--out", help="Output stem (writes <out>.json and <out>.safetensors)."),
+    keep_critic: bool = typer.Option(False, "--keep-critic", help="Keep the critic and value normaliser."),
+) -> None:
+    """Write an inference-only copy of a checkpoint (no optimiser state), e.g. for presets/weights/."""
+    with user_errors():
+        from lma_core.train.checkpoint import export_weights
+
+        drop = ("optim.", "rng.") if keep_critic else ("optim.", "rng.", "critic.", "value_norm.")
+        print_json({"exported": str(export_weights(src, out.with_suffix("") if out.suffix == ".json" else out, drop))})

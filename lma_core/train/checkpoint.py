@@ -174,3 +174,13 @@ def load_rng_tensors(tensors: dict[str, torch.Tensor]) -> None:
     """Restore what rng_tensors saved (absent in weights-only checkpoints)."""
     if "rng.torch" in tensors:
         torch.set_rng_state(tensors["rng.torch"])
+
+
+def export_weights(src: str | Path, dst_stem: str | Path, drop_prefixes: tuple[str, ...] = ("optim.", "rng.", "critic.", "value_norm.")) -> Path:
+    """Copy a checkpoint as an inference-only one (no optimiser/RNG state, no critic by default)."""
+    tensors, meta = load_checkpoint(src)
+    keep = {k: v for k, v in tensors.items() if not k.startswith(drop_prefixes)}
+    meta = {k: v for k, v in meta.items() if k not in ("format", "version", "tensors_file", "tensors_sha256")}
+    meta["exported_from"] = {"path": str(src), "tensors_sha256": load_meta(src).get("tensors_sha256"),
+                             "dropped": list(drop_prefixes)}
+    return save_checkpoint(dst_stem, keep, meta)

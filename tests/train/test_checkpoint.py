@@ -99,3 +99,15 @@ def test_wrong_kind_is_rejected(tmp_path):
     ck.save_checkpoint(tmp_path / "c", {"w": torch.ones(1)}, {"kind": "tracker"})
     with pytest.raises(InputFileError, match="expected a 'prior'"):
         ck.load_checkpoint(tmp_path / "c", expect_kind="prior")
+
+
+def test_export_weights_drops_training_state(tmp_path):
+    a = _ppo(0)
+    _train_a_bit(a)
+    tensors = {**a.state_tensors(), **ck.optimizer_tensors(a.optimizer), **ck.rng_tensors()}
+    ck.save_checkpoint(tmp_path / "run" / "ckpt", tensors, {"kind": "tracker", "env_steps": 9})
+    ck.export_weights(tmp_path / "run" / "ckpt.json", tmp_path / "w" / "tracker")
+    t, meta = ck.load_checkpoint(tmp_path / "w" / "tracker.json", expect_kind="tracker")
+    assert meta["env_steps"] == 9 and meta["exported_from"]["path"].endswith("ckpt.json")
+    assert not any(k.startswith(("optim.", "rng.", "critic.", "value_norm.")) for k in t)
+    assert torch.equal(t["actor.net.out.weight"], tensors["actor.net.out.weight"])
