@@ -48,11 +48,20 @@ class Court:
     """Vertical restitution of a ball bounce on the surface (used only by the drag integrator)."""
     control_dt: float = 1.0 / 30.0
     """Duration (s) of one control step (paper A.1: 30 Hz)."""
+    step_dt: float = 0.0
+    """Physics timestep (s). The simulator's semi-implicit Euler moves a free ball along the
+    parabola of a vertical velocity ``0.5 g step_dt`` lower than its own (positions lag the
+    exact flight by ``0.5 g step_dt t``); predictions and aims include that. 0 = exact flight."""
 
     @property
     def land_z(self) -> float:
         """Height of the ball centre when it touches the playing surface."""
         return self.surface_z + self.ball_radius
+
+    @property
+    def vz_lag(self) -> float:
+        """How much lower (m/s) the vertical velocity of the simulated parabola is than the ball's."""
+        return 0.5 * self.gravity * self.step_dt
 
 
 def court_from_preset(preset: "SportPreset") -> Court:
@@ -70,6 +79,7 @@ def court_from_preset(preset: "SportPreset") -> Court:
         ball_radius=sc.ball.radius,
         drag=float(getattr(sc.ball, "drag", 0.0)),
         control_dt=ph.control_dt,
+        step_dt=ph.timestep,
     )
 
 
@@ -154,7 +164,7 @@ def landing_time(court: Court, pos: Tensor, vel: Tensor) -> Tensor:
     """Drag-free time until the ball centre next reaches the surface height going down (>= 0)."""
     g = court.gravity
     h = pos[..., 2] - court.land_z
-    vz = vel[..., 2]
+    vz = vel[..., 2] - court.vz_lag
     return ((vz + torch.sqrt((vz * vz + 2 * g * h).clamp_min(0))) / g).clamp_min(0)
 
 
@@ -191,7 +201,7 @@ def predict_crossing(court: Court, pos: Tensor, vel: Tensor, x_plane: Tensor,
         t = torch.where(toward, dx / torch.where(vx.abs() > 1e-9, vx, torch.ones_like(vx)), torch.zeros_like(vx))
         y = pos[..., 1] + vel[..., 1] * t
         # height on the (bounce-free) parabola; informative only, p_self* uses the lateral part
-        z = pos[..., 2] + vel[..., 2] * t - 0.5 * court.gravity * t * t
+        z = pos[..., 2] + (vel[..., 2] - court.vz_lag) * t - 0.5 * court.gravity * t * t
         return torch.stack([torch.full_like(y, 0) + x_plane, y, z], dim=-1), toward
     ps, _ = simulate(court, pos, vel, horizon_s, steps, bounce=True)
     direction = torch.sign(vx)
@@ -259,7 +269,7 @@ def aim(court: Court, origin: Tensor, target_xy: Tensor, speed_x: Tensor, iterat
     vx = torch.sign(dx) * speed_x
     t = dx / vx
     vy = (target_xy[..., 1] - origin[..., 1]) / t
-    vz = (court.land_z - origin[..., 2] + 0.5 * court.gravity * t * t) / t
+    vz = (court.land_z - origin[..., 2] + 0.5 * court.gravity * t * t) / t + court.vz_lag
     if court.drag == 0.0:
         return torch.stack([vx, vy, vz], dim=-1)
     horizon = float(t.max()) * 3.0 + 0.5

@@ -17,8 +17,10 @@ rules and rewards need:
 
 Rules (paper A.1 "the ball is missed or goes out", plus SMPLOlympics' failure cases):
 
-- a racket contact by the receiver is a return (the first contact after a contact-free step
-  counts; a ball resting on or carried by the racket is one hit). Touching a ball that is not
+- a contact that already held at the end of the previous step and still holds at the start of
+  this one is the same touch (bounces and hits that straddle a step boundary, a ball resting on
+  or carried by the racket count once).
+- a racket contact by the receiver is a return. Touching a ball that is not
   yours (you are neither receiver nor the last striker) is a fault ("wrong_player"); with
   ``volley_is_fault`` hitting before the ball bounced in your half is one ("volley").
 - the first in-bounds landing in the target half is legal (N_l += 1 and N_o += 1 for the
@@ -105,7 +107,7 @@ class Rally:
         self.episode_time = torch.zeros(num_worlds, device=device)
         self.n_c, self.n_l, self.n_o = zp.clone(), zp.clone(), zp.clone()
         self.hits = z.clone()
-        self.racket_prev = torch.zeros(num_worlds, num_players, dtype=torch.bool, device=device)
+        self.contact_prev = torch.zeros(num_worlds, len(CONTACT_KINDS), dtype=torch.bool, device=device)
         self.over = torch.zeros(num_worlds, dtype=torch.bool, device=device)
         self.fault = torch.zeros(num_worlds, num_players, dtype=torch.bool, device=device)
         self.reason = z.clone()
@@ -121,7 +123,7 @@ class Rally:
             setattr(self, name, torch.where(wp, 0, getattr(self, name)))
         self.hits = torch.where(w, 0, self.hits)
         self.episode_time = torch.where(w, 0.0, self.episode_time)
-        self.racket_prev = self.racket_prev & ~wp
+        self.contact_prev = self.contact_prev & ~wp
         self.new_ball(worlds, receiver)
 
     def new_ball(self, worlds: Tensor, receiver: Tensor) -> None:
@@ -185,12 +187,11 @@ class Rally:
             second_bounce=torch.zeros(n, dtype=torch.bool, device=dev), body=torch.zeros(n, p, dtype=torch.bool, device=dev),
             dropped=torch.zeros(n, dtype=torch.long, device=dev),
         )
-        racket_now = contact[:, list(RACKET[:p])]
-        rising = racket_now & ~self.racket_prev
-        self.racket_prev = racket_now
-        # a racket contact that continues from the previous step is the same hit: drop it
-        active = contact.clone()
-        active[:, list(RACKET[:p])] = rising
+        # a contact that started in the previous step and still holds at substep 0 is the same
+        # touch (a bounce or hit straddling the step boundary, a ball resting on the racket)
+        continued = self.contact_prev & (contact_substep == 0)
+        self.contact_prev = contact.clone()
+        active = contact & ~continued
         if p < 2:
             active[:, list(RACKET[p:])] = False
             active[:, list(BODY[p:])] = False

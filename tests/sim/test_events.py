@@ -59,6 +59,18 @@ def test_machine_ball_then_a_full_exchange():
     assert r.striker[0] == 1 and r.target_side[0] == 0 and r.hits[0] == 2 and not r.over.any()
 
 
+def test_a_bounce_straddling_the_step_boundary_counts_once():
+    r = _rally(receiver=0)
+    _step(r, ("surface", P0_HALF, 3))  # touch starts in the last substep...
+    ev = _step(r, ("surface", (-0.79, 0.1, 0.76), 0))  # ...and still holds at substep 0
+    assert not ev.second_bounce[0] and not r.over[0] and not ev.landed.any()
+    ev = _step(r, ("surface", (-1.2, 0.1, 0.76), 0))  # contact again after a contact-held step: still held
+    assert not r.over[0]
+    _step(r)
+    ev = _step(r, ("surface", (-1.2, 0.1, 0.76), 0))  # after a contact-free step it is a new bounce
+    assert ev.second_bounce[0] and r.reason[0] == REASON["missed"]
+
+
 def test_second_bounce_is_the_receivers_miss():
     r = _rally(receiver=0)
     _step(r, ("surface", P0_HALF, 0))
@@ -137,7 +149,8 @@ def test_task_mode_returns_go_to_the_machine():
     assert r.receiver()[0] == MACHINE
     ev = _step(r, ("surface", P1_HALF, 0))
     assert ev.returned[0].tolist() == [True] and r.n_o.tolist() == [[1]]
-    _step(r, ("surface", (1.2, 0.0, 0.76), 0))  # the machine's half never "misses": relaunch
+    _step(r)
+    _step(r, ("surface", (1.2, 0.0, 0.76), 1))  # the machine's half never "misses": relaunch
     assert r.relaunch[0] and not r.over[0]
     # a new machine ball resets the receiver's N_c, N_l but not N_o
     r.new_ball(torch.tensor([True]), torch.tensor([0]))

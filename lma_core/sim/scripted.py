@@ -1,0 +1,379 @@
+"""Scripted players: a racket flown kinematically so that the ball goes where it should (no learning).
+
+For scenes built with ``players="kinematic_racket"`` (a free, gravity-compensated racket per player,
+no humanoid). Every control step :meth:`ScriptedPlayer.act` reads the ball from the backend's
+``WorldState`` and returns the racket's pose and velocity for this step:
+
+1. **Where to meet the ball.** The ball's flight is predicted in closed form (parabola, one
+   bounce on the player's half with the surface restitution). The hit is on the first of: the
+   ball crossing the hitting plane ``hit_depth`` behind the player's end line, or the ball
+   falling through ``hit_height`` above the surface, after its bounce. Replanned every step, so
+   once the ball has bounced the prediction is exact (no drag in our physics).
+2. **Where the ball must go.** The outgoing velocity ``v_out`` from the hit point to the landing
+   target (the env's p_ball*) is the fastest of ``return_speeds`` (horizontal) whose arc clears
+   the net by ``net_margin`` and stays under ``max_apex``.
+3. **How to hit it.** For a contact with no slip the impulse is along the face normal, so the
+   normal is ``n = (v_out - v_in) / |v_out - v_in|``; with the effective restitution e' of ball
+   vs racket (recoil included, measured once by :func:`calibrate_racket`) the racket velocity is
+   ``u = v_in + (v_out - v_in) / (1 + e')``, plus the tangential velocity of the ball's contact
+   point due to its spin, so that nothing slides and friction stays out of it. The face centre is placed where the
+   ball will touch it at the contact time, moving at u; it waits ``swing_time`` ahead of the hit
+   on that straight line, and otherwise returns to a ready position.
+
+Action layout (``SportVecEnv`` with kinematic players takes ``(N, P, 13)``): racket face-centre
+position (3), quaternion wxyz (4, local z = face normal), linear velocity (3), angular velocity (3,
+world frame). :meth:`ScriptedPlayer.to_qpos_qvel` converts to the free joint's qpos (7) / qvel (6).
+
+The rally generator uses these players as stand-ins for trained policies.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import torch
+from torch import Tensor
+
+from lma_core.sim.backend import WorldState
+from lma_core.sim.ball import Court, aim, court_from_preset, landing_time, side_sign
+from lma_core.sim.config import ContactConfig
+from lma_core.sim.scene import SceneIndex
+from lma_core.sim.sport import SportPreset
+from lma_core.skeleton.rotations import matrix_to_quat, quat_rotate, quat_rotate_inv
+
+
+@dataclass(frozen=True, kw_only=True)
+class ScriptedConfig:
+    """How a scripted racket plays (defaults: table tennis; :func:`scripted_config` picks per sport)."""
+
+    hit_depth: float = 0.35
+    """The hitting plane lies this far (m) behind the player's end line."""
+    hit_height: float = 0.08
+    """Hit at the latest when the ball falls through this height (m) above the playing surface."""
+    ready_height: float = 0.25
+    """Height (m) above the surface of the racket's ready position (centre line, hitting plane)."""
+    return_speeds: tuple[float, ...] = (3.0, 3.5, 4.0, 4.5, 5.0, 5.5)
+    """Candidate horizontal speeds (m/s) of the return (the safest one is played)."""
+    net_margin: float = 0.1
+    """Clearance (m) of the ball's bottom over the net top required of a return."""
+    max_apex: float = 1.65
+    """Highest allowed apex (m, world z) of a return."""
+    swing_time: float = 0.2
+    """The racket flies its straight hitting line during this many seconds before contact."""
+    follow_time: float = 0.06
+    """...and keeps flying it this long after the planned contact (follow-through)."""
+    aim_margin: float = 0.3
+    """The landing target is kept this far (m) inside the opponent's end and side lines: the
+    contact restitution of our physics varies from hit to hit (see ``racket_restitution``), so
+    returns scatter by a few decimetres around the aim."""
+    aim_min_depth: float = 0.55
+    """...and at least this far (m) from the net (short balls need steep, slow, high arcs)."""
+    restitution_spread: float = 0.03
+    """Extra scatter (beyond the calibrated one) of the restitution that returns must survive."""
+    racket_restitution: float | None = None
+    """Ball-vs-still-racket restitution assumed when aiming (recoil included); None: measured
+    once per preset by :func:`calibrate_racket` (our soft contacts are resolved in a few
+    sub-steps, so the effective value differs from the solref formula and varies a little with
+    the moment in a physics step when the touch begins)."""
+    calibration_speeds: tuple[float, ...] = (4.0, 6.0)
+    """Ball speeds (m/s) toward a still racket used by the calibration (typical relative speeds)."""
+    settle_time: float = 0.15
+    """Time constant (s) of the racket's moves toward its waiting or ready position."""
+
+
+def scripted_config(preset: SportPreset) -> ScriptedConfig:
+    """Scripted-play settings suited to the preset's sport."""
+    if preset.sport == "tennis":
+        return ScriptedConfig(hit_depth=0.8, hit_height=0.6, ready_height=1.0,
+                              return_speeds=(12.0, 14.0, 16.0, 18.0, 20.0), net_margin=0.3, max_apex=5.0,
+                              calibration_speeds=(15.0, 35.0),
+                              swing_time=0.2, settle_time=0.15, aim_margin=1.5, aim_min_depth=6.0)
+    return ScriptedConfig()
+
+
+def contact_restitution(c: ContactConfig) -> float:
+    """Normal restitution of a MuJoCo soft contact from its solref (mass-spring-damper decay)."""
+    a, b = c.solref
+    zeta = (-b) / (2 * math.sqrt(-a)) if a < 0 else b
+    zeta = min(zeta, 0.999)
+    return math.exp(-math.pi * zeta / math.sqrt(1 - zeta * zeta))
+
+
+class ScriptedPlayer:
+    """One scripted racket (player 0 plays from x < 0, player 1 from x > 0); batched over worlds."""
+
+    def __init__(self, preset: SportPreset, player: int, cfg: ScriptedConfig | None = None):
+        self.preset, self.player = preset, player
+        self.cfg = cfg or scripted_config(preset)
+        self.court: Court = court_from_preset(preset)
+        sc = preset.scene
+        self.bounce_e = contact_restitution(sc.ball_surface)
+        if self.cfg.racket_restitution is None:
+            mean, spread = calibrate_racket(preset, self.cfg.calibration_speeds)
+        else:
+            mean, spread = self.cfg.racket_restitution, 0.0
+        self.racket_e = mean
+        """Effective restitution e' of ball vs still racket: the impulse gain is 1 + e'."""
+        self.spread = spread + self.cfg.restitution_spread
+        self.face_offset = sc.ball.radius + sc.racket.head_half_thickness
+        self.ground = sc.kind == "court"
+        self.s = float(side_sign(player))
+        c = self.court
+        self.hit_x = self.s * (c.half_length + self.cfg.hit_depth)
+        self.ready = torch.tensor([self.hit_x, 0.0, c.surface_z + self.cfg.ready_height], dtype=torch.float64)
+        self.ready_normal = torch.tensor([-self.s, 0.0, 0.0], dtype=torch.float64)
+        self._follow: Tensor | None = None
+        self._last_plan: tuple[Tensor, Tensor, Tensor, Tensor] | None = None
+        self.bounced: Tensor | None = None
+        """(N,) the ball bounced on this player's half since it was last hit (why a state: a
+        descending ball looks the same before and after its bounce)."""
+
+    def observe_contacts(self, state: WorldState) -> Tensor:
+        """Update and return ``bounced`` from the step's contacts (surface in my half / any racket)."""
+        from lma_core.sim.backend import contact_kind
+
+        n = state.ball_pos.shape[0]
+        if self.bounced is None or self.bounced.shape[0] != n:
+            self.bounced = torch.zeros(n, dtype=torch.bool)
+        c = state.ball_contact.cpu()
+        surf = c[:, contact_kind("surface")]
+        mine = state.ball_contact_pos[:, contact_kind("surface"), 0].cpu() * self.s > 0
+        racket = c[:, contact_kind("racket_0")] | c[:, contact_kind("racket_1")]
+        bp, bv = state.ball_pos.cpu(), state.ball_vel.cpu()
+        away = (bp[:, 0] * self.s <= 0) | (bv[:, 0] * self.s < 0)
+        self.bounced = (self.bounced | (surf & mine)) & ~racket & ~away
+        return self.bounced
+
+    # ---------------------------------------------------------------- planning
+
+    def plan(self, ball_pos: Tensor, ball_vel: Tensor, bounced: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+        """``(valid, t_hit, hit_pos, v_in)`` for balls ``(N,3)``: when and where to meet each ball.
+
+        ``bounced (N,)``: the ball has already bounced on this player's half (hit it on its
+        current arc); otherwise a bounce predicted on the half comes first.
+        """
+        c, cfg, g = self.court, self.cfg, self.court.gravity
+        toward = ball_vel[:, 0] * self.s > 0
+        t1 = landing_time(c, ball_pos, ball_vel)
+        land = ball_pos + ball_vel * t1.unsqueeze(-1)
+        land[:, 2] = c.land_z
+        # on a table the ball bounces only on the table; on a court the ground is everywhere, and
+        # a ball bouncing behind the hitting plane is hit later, after its bounce
+        before_plane = (land[:, 0] - self.hit_x) * self.s < 0
+        on_half = land[:, 0] * self.s > 0
+        if self.ground:
+            before_plane = torch.ones_like(before_plane)
+        else:
+            on_half &= (land[:, 0].abs() <= c.half_length) & (land[:, 1].abs() <= c.half_width)
+        # a ball caught mid-bounce (in contact, still going down) will come back up: treat the
+        # bounce as pending whatever ``bounced`` says
+        mid_bounce = (ball_pos[:, 2] < c.land_z + 0.25 * c.ball_radius) & (ball_vel[:, 2] < 0)
+        pending = toward & before_plane & on_half & (~bounced | mid_bounce)
+        v_land = torch.stack([ball_vel[:, 0], ball_vel[:, 1], ball_vel[:, 2] - g * t1], -1)
+        v2 = torch.stack([v_land[:, 0], v_land[:, 1], -self.bounce_e * v_land[:, 2]], -1)
+        p0 = torch.where(pending.unsqueeze(-1), land, ball_pos)
+        v0 = torch.where(pending.unsqueeze(-1), v2, ball_vel)
+        t0 = torch.where(pending, t1, torch.zeros_like(t1))
+        # on the parabola (p0, v0): crossing of the hitting plane and descent through the hit height
+        vx = torch.where(v0[:, 0].abs() > 1e-6, v0[:, 0], torch.full_like(v0[:, 0], 1e-6))
+        tx = (self.hit_x - p0[:, 0]) / vx
+        zh = c.surface_z + cfg.hit_height
+        vz_path = v0[:, 2] - c.vz_lag  # the simulated parabola lags the ball's own velocity
+        disc = vz_path ** 2 + 2 * g * (p0[:, 2] - zh)
+        tz = (vz_path + torch.sqrt(disc.clamp_min(0))) / g
+        tz = torch.where(disc >= 0, tz, torch.zeros_like(tz))
+        # a crossing up to ``follow_time`` ago still counts: the touch may straddle the step
+        # boundary, and the racket must stay on its line until the ball has left it
+        tx = torch.where(tx >= -cfg.follow_time, tx, torch.full_like(tx, float("inf")))
+        tz = torch.where(tx < 0, tx, tz)
+        dt_hit = torch.minimum(tx, tz)
+        hit_pos = p0 + v0 * dt_hit.unsqueeze(-1)
+        hit_pos[:, 2] = p0[:, 2] + vz_path * dt_hit - 0.5 * g * dt_hit ** 2
+        v_in = v0.clone()
+        v_in[:, 2] = v0[:, 2] - g * dt_hit
+        valid = toward & (hit_pos[:, 0] * self.s > 0)
+        return valid, t0 + dt_hit, hit_pos, v_in
+
+    def safe_target(self, target: Tensor) -> Tensor:
+        """``target (N,3)`` moved inside the opponent's half by ``aim_margin``."""
+        c, m = self.court, self.cfg.aim_margin
+        depth = (-self.s * target[:, 0]).clamp(self.cfg.aim_min_depth, c.half_length - m)
+        y = target[:, 1].clamp(-(c.half_width - m), c.half_width - m)
+        return torch.stack([-self.s * depth, y, target[:, 2]], -1)
+
+    def return_velocity(self, hit_pos: Tensor, v_in: Tensor, target: Tensor) -> Tensor:
+        """The return from ``hit_pos`` toward ``target`` that is safest under restitution scatter.
+
+        Each candidate horizontal speed gives the nominal ``v_out`` (closed-form aim at the
+        target). The racket then changes the ball's velocity by ``dv = v_out - v_in`` only up to
+        the contact's restitution: with e off by ``restitution_spread`` the ball leaves with
+        ``v_in + dv (1 + e') / (1 + e)``. The candidate whose worst case keeps the largest margin
+        (over the net, inside the lines, under ``max_apex``) wins.
+        """
+        c, cfg = self.court, self.cfg
+        g = c.gravity
+        speeds = torch.tensor(cfg.return_speeds, dtype=hit_pos.dtype, device=hit_pos.device)
+        n, m = hit_pos.shape[0], speeds.shape[0]
+        hp = hit_pos.unsqueeze(1).expand(n, m, 3)
+        tg = target[:, :2].unsqueeze(1).expand(n, m, 2)
+        v_nom = aim(c, hp, tg, speeds.expand(n, m))
+        dv = v_nom - v_in.unsqueeze(1)
+        e = self.racket_e
+        worst = torch.full((n, m), float("inf"), dtype=hit_pos.dtype, device=hit_pos.device)
+        for e_alt in (e - self.spread, e, e + self.spread):
+            v = v_in.unsqueeze(1) + dv * ((1 + e_alt) / (1 + e))
+            vx = torch.where(v[..., 0].abs() > 1e-6, v[..., 0], torch.full_like(v[..., 0], 1e-6))
+            t_net = -hp[..., 0] / vx
+            vz = v[..., 2] - c.vz_lag
+            z_net = hp[..., 2] + vz * t_net - 0.5 * g * t_net ** 2
+            clear = torch.where(t_net > 0, z_net - c.ball_radius - c.net_top, torch.full_like(z_net, -1.0))
+            t_land = (vz + torch.sqrt((vz ** 2 + 2 * g * (hp[..., 2] - c.land_z)).clamp_min(0))) / g
+            depth = -self.s * (hp[..., 0] + v[..., 0] * t_land)
+            y = hp[..., 1] + v[..., 1] * t_land
+            apex = hp[..., 2] + vz.clamp_min(0) ** 2 / (2 * g)
+            margin = torch.stack([clear - cfg.net_margin, depth, c.half_length - depth,
+                                  c.half_width - y.abs(), cfg.max_apex - apex], -1).amin(-1)
+            worst = torch.minimum(worst, margin)
+        best = worst.argmax(dim=1)
+        return v_nom[torch.arange(n, device=v_nom.device), best]
+
+    # ---------------------------------------------------------------- acting
+
+    def act(self, state: WorldState, target: Tensor, index: SceneIndex) -> Tensor:
+        """The racket's pose and velocity for this control step: ``(N, 13)`` (see module docstring).
+
+        ``target (N,3)``: where the return should land (the env's ``ball_target[:, player]``);
+        ``index``: the scene's addresses (the ball's and this racket's free joints).
+        """
+        dt_step = self.court.control_dt
+        f = torch.float64
+        bp, bv = state.ball_pos.to(f), state.ball_vel.to(f)
+        spin = free_joint_state(state, index.ball_qpos, index.ball_qvel)[1][:, 3:]
+        bounced = self.observe_contacts(state).to(bp.device)
+        valid, t_hit, hit_pos, v_in = self.plan(bp, bv, bounced)
+        # while the ball is squashed on the surface its velocity says nothing about the rebound:
+        # keep the plan made before the bounce
+        squashed = bp[:, 2] < self.court.land_z + 0.25 * self.court.ball_radius
+        if self._last_plan is not None:
+            lv, lt, lh, li = self._last_plan
+            keep = squashed & lv
+            valid = torch.where(keep, lv, valid)
+            t_hit = torch.where(keep, lt - dt_step, t_hit)
+            hit_pos = torch.where(keep.unsqueeze(-1), lh, hit_pos)
+            v_in = torch.where(keep.unsqueeze(-1), li, v_in)
+        self._last_plan = (valid, t_hit, hit_pos, v_in)
+        v_out = self.return_velocity(hit_pos, v_in, self.safe_target(target.to(f)))
+        dv = v_out - v_in
+        normal = dv / dv.norm(dim=-1, keepdim=True).clamp_min(1e-9)
+        u = v_in + dv / (1 + self.racket_e)
+        spin_v = torch.cross(spin, -normal * self.court.ball_radius, dim=-1)
+        u = u + spin_v - (spin_v * normal).sum(-1, keepdim=True) * normal
+        face_hit = hit_pos - normal * self.face_offset
+        swing = valid & (t_hit <= self.cfg.swing_time)
+        line_pos = face_hit - u * t_hit.unsqueeze(-1)
+        wait_pos = face_hit - u * self.cfg.swing_time
+        ready = self.ready.to(bp).expand_as(bp)
+        goal = torch.where(valid.unsqueeze(-1), wait_pos, ready)
+        cur = state.racket_pos[:, self.player].to(f)
+        alpha = min(1.0, dt_step / self.cfg.settle_time)
+        glide = cur + alpha * (goal - cur)
+        glide_v = (glide - cur) / dt_step
+        pos = torch.where(swing.unsqueeze(-1), line_pos, glide)
+        vel = torch.where(swing.unsqueeze(-1), u, glide_v)
+        nrm = torch.where(valid.unsqueeze(-1), normal, self.ready_normal.to(bp).expand_as(bp))
+        action = torch.cat([pos, face_quat(nrm), vel, torch.zeros_like(vel)], -1)
+        # a touch may straddle the step boundary (the ball already looks "hit"): a racket that
+        # planned its contact in the previous step is left to physics (pose, velocity and the
+        # recoil of the ongoing contact) for ``follow_time``
+        contact_now = swing & (t_hit < dt_step)
+        left = torch.where(contact_now, self.cfg.follow_time + t_hit - dt_step, torch.zeros_like(t_hit))
+        if self._follow is not None:
+            keep = self._follow > 0
+            pl = index.players[self.player]
+            q, v = free_joint_state(state, pl.qpos, pl.qvel)
+            free = torch.cat([q, v], -1)
+            action = torch.where(keep.unsqueeze(-1), free, action)
+            left = torch.where(keep, self._follow - dt_step, left)
+        self._follow = left
+        return action
+
+    @staticmethod
+    def to_qpos_qvel(action: Tensor) -> tuple[Tensor, Tensor]:
+        """Free-joint qpos ``(..., 7)`` and qvel ``(..., 6)`` (angular velocity in the body frame)."""
+        return action[..., :7], torch.cat([action[..., 7:10], quat_rotate_inv(action[..., 3:7], action[..., 10:13])], -1)
+
+
+_CALIBRATION: dict[str, tuple[float, float]] = {}
+
+
+def calibrate_racket(preset: SportPreset, speeds: tuple[float, ...], phases: int = 8) -> tuple[float, float]:
+    """Measured restitution of the ball against a still kinematic racket: ``(mean, max deviation)``.
+
+    For each speed, fires ``phases`` balls square onto the face, the touches starting at evenly
+    spread moments within a physics step, and reads the rebound speeds. Cached per scene and
+    physics settings (a few hundred milliseconds the first time).
+    """
+    key = repr((preset.scene, preset.physics, speeds, phases))
+    if key in _CALIBRATION:
+        return _CALIBRATION[key]
+    from lma_core.sim.backend_mujoco import MujocoBackend
+    from lma_core.sim.scene import build_scene
+
+    scene = build_scene(preset, 1, players="kinematic_racket", with_ball=True)
+    ix = scene.index
+    n = phases * len(speeds)
+    be = MujocoBackend(scene, n, 1)
+    st = be.state()
+    qpos, qvel = st.qpos.clone(), st.qvel.clone()
+    f = torch.float64
+    quat = face_quat(torch.tensor([[1.0, 0.0, 0.0]], dtype=f))[0]
+    reach = preset.scene.ball.radius + preset.scene.racket.head_half_thickness
+    g = 9.81
+    speed = torch.tensor(speeds, dtype=f).repeat_interleave(phases)
+    for i in range(n):
+        t = (3 + (i % phases) / phases) * ix.timestep  # touch time after the start
+        v = float(speed[i])
+        face = torch.tensor([0.0, 0.0, 1.5], dtype=f)
+        start = face + torch.tensor([reach + v * t, 0.0, 0.5 * g * t * t], dtype=f)
+        qpos[i, ix.players[0].qpos] = torch.cat([face, quat])
+        qvel[i, ix.players[0].qvel] = 0.0
+        qpos[i, ix.ball_qpos] = torch.cat([start, torch.tensor([1.0, 0, 0, 0], dtype=f)])
+        qvel[i, ix.ball_qvel] = torch.tensor([-v, 0, 0, 0, 0, 0], dtype=f)
+    be.write_state(torch.arange(n), qpos, qvel)
+    steps = int(math.ceil((3 * ix.timestep + 0.02) / ix.control_dt)) + 1
+    for _ in range(steps):
+        be.step(None)
+    e = be.state().ball_vel[:, 0].clone() / speed
+    be.close()
+    result = (float(e.mean()), float((e - e.mean()).abs().max()))
+    _CALIBRATION[key] = result
+    return result
+
+
+def face_quat(normal: Tensor) -> Tensor:
+    """Racket orientation with face normal ``normal (..., 3)`` (local z) and the handle hanging down."""
+    up = torch.zeros_like(normal)
+    up[..., 2] = 1.0
+    x = up - (up * normal).sum(-1, keepdim=True) * normal
+    alt = torch.zeros_like(normal)
+    alt[..., 1] = 1.0
+    degenerate = x.norm(dim=-1, keepdim=True) < 1e-6
+    x = torch.where(degenerate, torch.cross(alt, normal, dim=-1), x)
+    x = x / x.norm(dim=-1, keepdim=True)
+    y = torch.cross(normal, x, dim=-1)
+    return matrix_to_quat(torch.stack([x, y, normal], dim=-1))
+
+
+def free_joint_state(state: WorldState, qpos: slice, qvel: slice) -> tuple[Tensor, Tensor]:
+    """A free joint's ``[position, quaternion] (N,7)`` and ``[linear, angular] (N,6)`` velocity,
+    both world frame (MuJoCo stores the angular velocity in the body frame)."""
+    q = state.qpos[:, qpos].to(torch.float64)
+    v = state.qvel[:, qvel].to(torch.float64)
+    return q, torch.cat([v[:, :3], quat_rotate(q[:, 3:7], v[:, 3:])], -1)
+
+
+def scripted_actions(players: list[ScriptedPlayer], state: WorldState, ball_target: Tensor,
+                     index: SceneIndex) -> Tensor:
+    """Actions ``(N, P, 13)`` of all scripted players for ``SportVecEnv.step``."""
+    return torch.stack([p.act(state, ball_target[:, p.player], index) for p in players], dim=1)
