@@ -8,12 +8,16 @@ racket hit; bodies 3e-5 m, 9e-5 m/s and 3e-4 rad/s over 0.7 s of flailing up to 
 non-foot floor contact (1e-6 m while standing). The bounds leave 5-10x margin. Contact kinds,
 their substeps and the non-foot floor flags must match exactly.
 
-Every test that builds a Warp backend is ``slow``: the first build compiles MJWarp's kernels,
-~80 s for the racket scene and ~35 s more for the humanoid scenes on 2 cores with an empty
-``~/.cache/warp`` (a few seconds once cached).
+Building a Warp backend compiles MJWarp's kernels the first time: ~80 s for the racket scene
+and ~35 s more for the humanoid scenes on 2 cores with an empty ``~/.cache/warp``, then 0.5-3 s
+per test. So every Warp test is ``slow`` except ``test_ball_on_table_matches_mujoco``, which runs
+in the default suite when the kernel cache is already warm (after one ``-m slow`` run) and skips
+with that reason when it is cold.
 """
 
 from __future__ import annotations
+
+from pathlib import Path
 
 import pytest
 import torch
@@ -44,6 +48,21 @@ def racket_scene(preset):
 @pytest.fixture(scope="module")
 def humanoid_scene(preset):
     return build_scene(preset, num_players=1, players="humanoid", with_ball=True)
+
+
+@pytest.fixture(scope="session")
+def warm_warp_cache():
+    """Skip unless Warp's kernel cache already holds this backend's and MJWarp's CPU kernels."""
+    import warp as wp
+
+    wp.config.log_level = wp.LOG_WARNING
+    wp.init()
+    root = Path(wp.config.kernel_cache_dir)
+    names = [p.name for p in root.iterdir()] if root.is_dir() else []
+    mine = any(n.startswith("wp_lma_core.sim.backend_warp_") for n in names)
+    if not mine or len(names) < 60:  # one scene's MJWarp step is ~100 compiled modules
+        pytest.skip(f"Warp kernel cache {root} is cold: this test would first spend ~80 s compiling "
+                    "(run `pytest -m slow tests/sim/test_backend_warp.py` once to warm it)")
 
 
 def _warp(scene, n, **cfg):
@@ -132,8 +151,7 @@ def test_mirror_copies_every_field_as_float32(racket_scene):
 
 # ---- equivalence with MuJoCo C (compiles MJWarp: slow) -----------------------------------------
 
-@pytest.mark.slow
-def test_ball_on_table_matches_mujoco(racket_scene):
+def test_ball_on_table_matches_mujoco(racket_scene, warm_warp_cache):
     cb, wb = _pair(racket_scene, 3)
     assert isinstance(wb, PhysicsBackend) and wb.state().qpos.dtype == torch.float32
     # three drops: straight down, rolling forward, fast and flat (refined pieces near the table)
