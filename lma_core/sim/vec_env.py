@@ -53,7 +53,7 @@ class SportVecEnv:
     """``num_worlds`` parallel worlds of one sport with ``num_players`` players (see module docstring)."""
 
     def __init__(self, preset: SportPreset | str, num_worlds: int, num_players: int, mode: Mode = "task",
-                 backend: PhysicsBackend | Literal["mujoco"] = "mujoco", seed: int = 0, opp_history: int = 1,
+                 backend: PhysicsBackend | Literal["mujoco", "warp"] = "mujoco", seed: int = 0, opp_history: int = 1,
                  device: str | torch.device = "cpu", players: Literal["humanoid", "kinematic_racket"] = "humanoid",
                  style_reward: StyleReward | None = None, num_threads: int | None = None,
                  target_queue_size: int = 32):
@@ -67,14 +67,14 @@ class SportVecEnv:
             raise ConfigError("SportVecEnv", "opp_history", f"expected a positive length (paper: 1, 4, 8), found {opp_history}")
         self.mode, self.num_worlds, self.num_players = mode, num_worlds, num_players
         self.device = torch.device(device)
-        if backend == "mujoco":
-            from lma_core.sim.backend_mujoco import MujocoBackend
+        if isinstance(backend, str):
+            from lma_core.sim.backend_factory import make_backend
             from lma_core.sim.scene import build_scene
 
             scene = build_scene(self.preset, num_players, players=players, with_ball=True)
-            backend = MujocoBackend(scene, num_worlds, num_threads)
+            backend = make_backend(scene, num_worlds, backend, str(self.device), threads=num_threads)
         if not isinstance(backend, PhysicsBackend):
-            raise ConfigError("SportVecEnv", "backend", f"expected 'mujoco' or a PhysicsBackend, found {type(backend).__name__}")
+            raise ConfigError("SportVecEnv", "backend", f"expected 'mujoco', 'warp' or a PhysicsBackend, found {type(backend).__name__}")
         if backend.num_worlds != num_worlds or backend.num_players != num_players:
             raise ConfigError("SportVecEnv", "backend",
                               f"backend has {backend.num_worlds} worlds x {backend.num_players} players, "

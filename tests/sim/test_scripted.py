@@ -1,0 +1,147 @@
+"""Scripted players and the ball machine, in our MuJoCo physics."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+
+from lma_core.sim.backend import contact_kind
+from lma_core.sim.backend_mujoco import MujocoBackend
+from lma_core.sim.ball import court_from_preset, in_half, sample_launch
+from lma_core.sim.scene import build_scene
+from lma_core.sim.scripted import ScriptedPlayer, calibrate_racket, face_quat, scripted_actions
+from lma_core.sim.sport import load_sport
+from lma_core.sim.vec_env import SportVecEnv
+from lma_core.skeleton.rotations import quat_rotate
+
+
+@pytest.mark.parametrize("sport", ["table_tennis", "tennis"])
+@pytest.mark.parametrize("first", [True, False])
+def test_machine_lands_in_the_intended_half(sport, first):
+    """>= 95 % of launches touch down first inside the receiver's half (real contacts)."""
+    pre = load_sport(sport)
+    court = court_from_preset(pre)
+    n = 48
+    scene = build_scene(pre, 0, players="kinematic_racket", with_ball=True)
+    be = MujocoBackend(scene, n, 2)
+    gen = torch.Generator().manual_seed(11)
+    receiver = torch.arange(n) % 2
+    pos, vel = sample_launch(court, pre.launch, receiver, torch.full((n,), first), gen)
+    st = be.state()
+    qpos, qvel = st.qpos.clone(), st.qvel.clone()
+    ix = scene.index
+    qpos[:, ix.ball_qpos] = torch.cat([pos.double(), torch.tensor([[1.0, 0, 0, 0]]).expand(n, 4).double()], -1)
+    qvel[:, ix.ball_qvel] = torch.cat([vel.double(), torch.zeros(n, 3).double()], -1)
+    be.write_state(torch.arange(n), qpos, qvel)
+    first_touch = torch.full((n,), -1)
+    where = torch.zeros(n, 3)
+    kinds = [contact_kind(k) for k in ("surface", "net", "floor")]
+    for _ in range(90):
+        be.step(None)
+        c = be.state().ball_contact
+        for k in kinds:
+            new = c[:, k] & (first_touch < 0)
+            first_touch[new] = k
+            where[new] = be.state().ball_contact_pos[new, k].float()
+        if (first_touch >= 0).all():
+            break
+    be.close()
+    good = (first_touch == contact_kind("surface")) & in_half(court, where, receiver)
+    assert good.float().mean() >= 0.95, f"{int(good.sum())}/{n} launches landed in the intended half"
+
+
+def test_face_quat_points_the_face_normal():
+    normals = torch.nn.functional.normalize(torch.tensor([[1.0, 0.2, 0.3], [-1.0, 0.0, 0.5], [0.0, 0.0, 1.0]]), dim=-1)
+    q = face_quat(normals)
+    z = quat_rotate(q, torch.tensor([0.0, 0.0, 1.0]).expand(3, 3))
+    torch.testing.assert_close(z, normals, atol=1e-6, rtol=0)
+    handle = quat_rotate(q[:2], torch.tensor([-1.0, 0.0, 0.0]).expand(2, 3))
+    assert (handle[:, 2] < 0).all()  # the handle hangs below the face
+
+
+def test_plan_meets_the_ball_after_its_bounce():
+    pre = load_sport("table_tennis")
+    p = ScriptedPlayer(pre, 0)
+    c = p.court
+    pos = torch.tensor([[0.5, 0.1, 1.1]], dtype=torch.float64)
+    vel = torch.tensor([[-4.0, -0.2, 0.0]], dtype=torch.float64)
+    valid, t_hit, hit, v_in = p.plan(pos, vel, torch.tensor([False]))
+    # by hand: the simulated parabola has vz - 0.5 g dt; it lands when z = 0.78
+    g, lag = 9.81, c.vz_lag
+    t1 = (-lag + math.sqrt(lag ** 2 + 2 * g * (1.1 - 0.78))) / g
+    vz_bounce = p.bounce_e * (g * t1)
+    t2 = (-1.72 - (0.5 - 4.0 * t1)) / -4.0  # then the ball crosses the plane 0.35 m behind the end line
+    z = 0.78 + (vz_bounce - lag) * t2 - 0.5 * g * t2 ** 2
+    assert bool(valid[0]) and t_hit[0].item() == pytest.approx(t1 + t2, abs=1e-9)
+    assert hit[0].tolist() == pytest.approx([-1.72, 0.1 - 0.2 * (t1 + t2), z], abs=1e-9)
+    assert v_in[0].tolist() == pytest.approx([-4.0, -0.2, vz_bounce - g * t2], abs=1e-9)
+    away = p.plan(pos, -vel, torch.tensor([False]))[0]
+    assert not bool(away[0])  # a ball flying away is not planned for
+
+
+@pytest.mark.parametrize("sport,speeds", [("table_tennis", (3.0, 5.0)), ("tennis", (12.0, 20.0))])
+def test_one_hit_goes_where_it_was_aimed(sport, speeds):
+    """An isolated hit with the planned racket velocity sends the ball close to the plan."""
+    pre = load_sport(sport)
+    e, spread = calibrate_racket(pre, speeds)
+    assert 0.5 < e < 1.0 and spread < 0.15
+    scene = build_scene(pre, 1, players="kinematic_racket", with_ball=True)
+    be = MujocoBackend(scene, 1, 1)
+    ix = scene.index
+    p = ScriptedPlayer(pre, 0)
+    s = 1.0 if sport == "table_tennis" else 4.0
+    v_in = torch.tensor([-speeds[1], 0.3, -0.5 * s], dtype=torch.float64)
+    v_out = torch.tensor([speeds[0], -0.4, 1.5 * s], dtype=torch.float64)
+    dv = v_out - v_in
+    n = dv / dv.norm()
+    u = v_in + dv / (1 + p.racket_e)
+    t = 2.5 * ix.timestep  # the ball touches the face this long after the start
+    face = torch.tensor([-2.0, 0.0, 1.2], dtype=torch.float64)
+    ball = face + n * p.face_offset
+    g = torch.tensor([0.0, 0.0, -9.81], dtype=torch.float64)
+    st = be.state()
+    qpos, qvel = st.qpos.clone(), st.qvel.clone()
+    qpos[0, ix.players[0].qpos] = torch.cat([face - u * t, face_quat(n[None])[0]])
+    qvel[0, ix.players[0].qvel] = torch.cat([u, torch.zeros(3, dtype=torch.float64)])
+    v0 = v_in - g * t
+    qpos[0, ix.ball_qpos] = torch.cat([ball - v0 * t - 0.5 * g * t * t, torch.tensor([1.0, 0, 0, 0], dtype=torch.float64)])
+    qvel[0, ix.ball_qvel] = torch.cat([v0, torch.zeros(3, dtype=torch.float64)])
+    be.write_state(torch.tensor([0]), qpos, qvel)
+    be.step(None)
+    be.step(None)
+    got = be.state().ball_vel[0] - g * (2 * ix.control_dt - t)  # undo gravity after the touch
+    be.close()
+    err = (got - v_out).norm() / dv.norm()
+    assert err < spread + 0.05, f"outgoing {got.tolist()} vs planned {v_out.tolist()}"
+
+
+def _rally(sport: str, worlds: int, steps: int) -> torch.Tensor:
+    pre = load_sport(sport, ["episode.max_episode_s=120"])
+    env = SportVecEnv(pre, worlds, 2, "rally", players="kinematic_racket", seed=2)
+    players = [ScriptedPlayer(pre, 0), ScriptedPlayer(pre, 1)]
+    env.reset()
+    first_rally = torch.full((worlds,), -1)
+    for _ in range(steps):
+        a = scripted_actions(players, env.backend.state(), env.ball_target, env.index)
+        _, _, term, trunc, info = env.step(a.float())
+        ended = (term | trunc) & (first_rally < 0)
+        first_rally[ended] = info["rally_hits"][ended]
+        live = first_rally < 0
+        if bool((info["rally_hits"][live] >= 20).all()):
+            first_rally[live] = info["rally_hits"][live]
+            break
+    env.close()
+    return first_rally
+
+
+def test_scripted_table_tennis_rally_reaches_20_hits():
+    hits = _rally("table_tennis", 4, 700)
+    assert (hits >= 20).all(), hits
+
+
+@pytest.mark.slow
+def test_scripted_tennis_rally_reaches_20_hits():
+    hits = _rally("tennis", 4, 1200)
+    assert (hits >= 20).all(), hits
