@@ -23,7 +23,9 @@ the same physics step may be another one).
 from __future__ import annotations
 
 import copy
+import gc
 import math
+import warnings
 from dataclasses import dataclass
 
 import mujoco
@@ -42,6 +44,7 @@ _BAD = 1e10  # MuJoCo's mjMAXVAL: |qpos| or |qvel| beyond it is a bad-state warn
 # Overflows that make a world's physics wrong (contacts or constraints dropped); the solver's
 # iteration-limit bits are not instabilities.
 _RACKET_SPEED_CAP = 100.0  # m/s, as MujocoBackend: rackets farther than this can reach are skipped
+_BODY_REACH = 1.5  # m, as MujocoBackend: farthest a body geom reaches from the pelvis (+ margin)
 _OVERFLOW_BITS = (1 << 0) | (1 << 1) | (1 << 2) | (1 << 3) | (1 << 4)
 
 
@@ -77,9 +80,11 @@ def ball_pieces(qpos: wp.array2d(dtype=float), qvel: wp.array2d(dtype=float), xp
                 planes: wp.array(dtype=float), box_c: wp.array(dtype=wp.vec3), box_h: wp.array(dtype=wp.vec3),
                 racket_body: wp.array(dtype=int), racket_radius: float, racket_speed_cap: float, look: float,
                 gdt: float, travel: float, dt: float, min_pieces: int, max_pieces: int,
-                pieces: wp.array(dtype=int), max_out: wp.array(dtype=int)):
+                geom_xpos: wp.array2d(dtype=wp.vec3), geom_rbound: wp.array(dtype=float),
+                pelvis: wp.array(dtype=int), geom_start: wp.array(dtype=int), body_geoms: wp.array(dtype=int),
+                body_reach: float, pieces: wp.array(dtype=int), max_out: wp.array(dtype=int)):
     # MujocoBackend._pieces, per world: closing speed along the shortest gap to planes and boxes
-    # (plus one step of gravity), ball + face speed towards rackets
+    # (plus one step of gravity), ball + face speed towards rackets; _body_pieces near body parts
     w = wp.tid()
     b = wp.vec3(qpos[w, bq], qpos[w, bq + 1], qpos[w, bq + 2])
     v = wp.vec3(qvel[w, bv], qvel[w, bv + 1], qvel[w, bv + 2])
@@ -115,9 +120,19 @@ def ball_pieces(qpos: wp.array2d(dtype=float), qvel: wp.array2d(dtype=float), xp
             rel = speed + wp.length(lin) + racket_radius * wp.length(omega)
             if gap < look * rel:
                 closing = wp.max(closing, rel)
-    k = int(1)
+    reach = look * speed
+    body = int(1)
+    for p in range(pelvis.shape[0]):
+        if wp.length(b - xpos[w, pelvis[p]]) - radius <= body_reach + reach:
+            near = float(1e30)
+            for i in range(geom_start[p], geom_start[p + 1]):
+                g = body_geoms[i]
+                near = wp.min(near, wp.length(geom_xpos[w, g] - b) - geom_rbound[g] - radius)
+            if near < reach:
+                body = wp.max(body, wp.min(max_pieces, int(wp.ceil(speed * dt / radius))))
+    k = body
     if closing > 0.0:
-        k = wp.min(max_pieces, wp.max(min_pieces, int(wp.ceil(closing * dt / travel))))
+        k = wp.min(max_pieces, wp.max(body, wp.max(min_pieces, int(wp.ceil(closing * dt / travel)))))
     pieces[w] = k
     wp.atomic_max(max_out, 0, k)
 
@@ -188,8 +203,11 @@ class WarpBackend:
             wp.config.log_level = wp.LOG_WARNING
         wp.init()
         self.device = torch.device(device)
-        if self.device.type == "cuda" and not torch.cuda.is_available():
-            raise SimulationError("device 'cuda' asked for, but this torch build has no CUDA (see README: GPU)")
+        if self.device.type == "cuda":
+            if not torch.cuda.is_available():
+                raise SimulationError("device 'cuda' asked for, but this torch build has no CUDA (see README: GPU)")
+            if self.device.index is None:
+                self.device = torch.device("cuda", torch.cuda.current_device())
         self._wp_device = wp.device_from_torch(self.device)
         self.scene, self.index, self.model = scene, scene.index, scene.model
         ix, m = self.index, self.model
@@ -217,8 +235,17 @@ class WarpBackend:
         self._graph_step = self._graph_fwd = None
         self._stream = wp.get_stream(self._wp_device) if self._wp_device.is_cuda else None
         self._torch_stream = wp.stream_to_torch(self._stream) if self._stream is not None else None
+        wp.synchronize_device(self._wp_device)
         if cfg.graph:
-            self._capture()
+            try:
+                self._capture()
+            except Exception as e:  # e.g. a CUDA driver without conditional graph nodes (< 12.4)
+                warnings.warn(f"MuJoCo Warp: graph capture failed ({type(e).__name__}: {e}); launching eagerly",
+                              RuntimeWarning, stacklevel=2)
+                self._graph_step = self._graph_fwd = None
+                self._run(None, self._forward)
+        else:
+            self._run(None, self._forward)
         self._derive_poses(None)
 
     # ---- setup ---------------------------------------------------------------------------------
@@ -262,6 +289,12 @@ class WarpBackend:
         rackets = [pl.racket_body for pl in ix.players if pl.racket_body >= 0]
         self._racket_bodies = wp.array(np.array(rackets, np.int32), dtype=int)
         self._rootid = wp.array(m.body_rootid.astype(np.int32), dtype=int)
+        humans = [pl for pl in ix.players if pl.body_ids.size] if self._has_ball else []
+        self._pelvis = wp.array(np.array([pl.body_ids[0] for pl in humans], np.int32), dtype=int)
+        self._geom_start = wp.array(np.cumsum([0] + [pl.body_geoms.size for pl in humans]).astype(np.int32), dtype=int)
+        geoms = np.concatenate([pl.body_geoms for pl in humans]) if humans else np.zeros(0)
+        self._body_geoms = wp.array(geoms.astype(np.int32), dtype=int)
+        self._rbound = wp.array(m.geom_rbound.astype(np.float32), dtype=float)
 
     def _setup_buffers(self) -> None:
         N, P, d, ix = self.num_worlds, self.num_players, self._d, self.index
@@ -333,8 +366,8 @@ class WarpBackend:
                       inputs=[d.qpos, d.qvel, d.xpos, d.cvel, d.subtree_com, self._rootid, ix.ball_qpos.start,
                               ix.ball_qvel.start, float(ix.ball_radius), self._planes, self._box_c, self._box_h,
                               self._racket_bodies, self._racket_radius, _RACKET_SPEED_CAP, self._look, self._gdt,
-                              self._travel, self._dt,
-                              self._min_pieces, self._max_pieces],
+                              self._travel, self._dt, self._min_pieces, self._max_pieces, d.geom_xpos,
+                              self._rbound, self._pelvis, self._geom_start, self._body_geoms, _BODY_REACH],
                       outputs=[self._pieces, self._max_p])
             wp.launch(loop_start, dim=1, inputs=[self._j], outputs=[self._cond])
             wp.capture_while(self._cond, self._refined_piece, substep=s)
@@ -344,20 +377,29 @@ class WarpBackend:
         mjw.forward(self._m, self._d)
 
     def _capture(self) -> None:
-        """Record the control step and forward as graphs (compiling every kernel first, eagerly)."""
+        """Record the control step and forward as graphs (compiling every kernel first, eagerly).
+        The garbage collector is paused meanwhile: a Warp object freed during a CUDA capture
+        would record its release into the graph."""
         snap = {k: v.clone() for k, v in self._t.items()}
-        with wp.ScopedDevice(self._wp_device):
-            self._control_step()  # loads (compiles) every module outside the capture
-            self._forward()
-            wp.synchronize_device(self._wp_device)
-            with wp.ScopedCapture() as cap:
-                self._control_step()
-            self._graph_step = cap.graph
-            with wp.ScopedCapture() as cap:
+        gc_on = gc.isenabled()
+        gc.disable()
+        try:
+            with wp.ScopedDevice(self._wp_device):
+                self._control_step()  # loads (compiles) every module outside the capture
                 self._forward()
-            self._graph_fwd = cap.graph
-        for k, v in snap.items():  # the warm-up step must leave no trace
-            self._t[k].copy_(v)
+                wp.synchronize_device(self._wp_device)
+                with wp.ScopedCapture() as cap:
+                    self._control_step()
+                step = cap.graph
+                with wp.ScopedCapture() as cap:
+                    self._forward()
+                self._graph_step, self._graph_fwd = step, cap.graph
+        finally:
+            if gc_on:
+                gc.enable()
+            wp.synchronize_device(self._wp_device)
+            for k, v in snap.items():  # the warm-up step must leave no trace
+                self._t[k].copy_(v)
         self._run(self._graph_fwd, self._forward)
 
     def _run(self, graph, fn) -> None:

@@ -245,6 +245,20 @@ def test_humanoid_feet_fall_and_racket_match_mujoco(humanoid_scene):
 
 
 @pytest.mark.slow
+def test_fast_ball_past_a_hand_matches_mujoco(humanoid_scene):
+    """Near body parts the ball's steps are split too (nothing else is near the left hand)."""
+    from lma_core.skeleton.smpl import BODY_NAMES
+
+    cb, wb = _pair(humanoid_scene, 2)
+    hand = cb.state().body_pos[0, 0, BODY_NAMES.index("L_Hand")].double()
+    _launch([cb, wb], torch.stack([hand + torch.tensor([0.6, 0.0, 0.0]), hand + torch.tensor([0.6, 0.0, 0.12])]),
+            [[-15.0, 0.0, 0.0], [-15.0, 0.0, 0.0]])
+    n = humanoid_scene.index.actuators_per_player
+    seen, _ = _run_and_compare(cb, wb, 3, torch.zeros(2, 1, n))
+    assert seen[0, contact_kind("body_0")] and not seen[1].any(), f"world 0 hits the hand, world 1 passes: {seen}"
+
+
+@pytest.mark.slow
 def test_make_backend_warp_cpu(racket_scene):
     from lma_core.sim.backend_warp import WarpBackend
 
