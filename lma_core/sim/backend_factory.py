@@ -15,6 +15,7 @@ state should not assume its dtype (``.float()`` where it matters).
 from __future__ import annotations
 
 import dataclasses
+import os
 from typing import Literal
 
 import torch
@@ -43,6 +44,15 @@ def check_backend_device(backend: str, device: str) -> None:
                               "sees no CUDA GPU (CPU-only build or no driver; README: GPU training)")
 
 
+def resolve_device(device: str) -> str:
+    """``cuda`` -> ``cuda:<LOCAL_RANK>`` under ``torchrun`` (one process per GPU), else unchanged.
+
+    Ray and ``CUDA_VISIBLE_DEVICES`` need nothing: each process then sees its GPU as ``cuda:0``.
+    """
+    rank = os.environ.get("LOCAL_RANK")
+    return f"cuda:{int(rank)}" if device == "cuda" and rank is not None else device
+
+
 def make_backend(scene: Scene, num_worlds: int, backend: str = "mujoco", device: str = "cpu",
                  seed: int | None = None, threads: int | None = None) -> PhysicsBackend:
     """``num_worlds`` worlds of ``scene`` on the chosen physics backend and device.
@@ -50,9 +60,11 @@ def make_backend(scene: Scene, num_worlds: int, backend: str = "mujoco", device:
     ``seed`` is accepted so every trainer makes one uniform call; both physics backends are
     deterministic (same state + ctrl -> same next state), so it changes nothing here; the
     environments seed their own generators. ``threads`` sizes MuJoCo C's thread pool (default:
-    torch's thread count) and is ignored by Warp.
+    torch's thread count) and is ignored by Warp. ``device="cuda"`` picks ``cuda:$LOCAL_RANK``
+    when run under ``torchrun``.
     """
     del seed
+    device = resolve_device(device)
     check_backend_device(backend, device)
     if backend == "mujoco":
         from lma_core.sim.backend_mujoco import MujocoBackend

@@ -310,3 +310,12 @@ def test_gpu_check_cpu_dry_run_end_to_end(tmp_path):
     train = doc["train"]
     if "skipped" not in train:
         assert train["checkpoints"] and train["metrics_last"], train
+
+
+def test_cuda_device_follows_torchrun_local_rank(monkeypatch):
+    from lma_core.sim.backend_factory import resolve_device
+
+    monkeypatch.delenv("LOCAL_RANK", raising=False)
+    assert resolve_device("cuda") == "cuda" and resolve_device("cpu") == "cpu"
+    monkeypatch.setenv("LOCAL_RANK", "3")
+    assert resolve_device("cuda") == "cuda:3" and resolve_device("cuda:1") == "cuda:1" and resolve_device("cpu") == "cpu"
