@@ -146,7 +146,7 @@ def file_sha256(path: str | Path, limit: int | None = None) -> str:
 
 def optimizer_tensors(opt: torch.optim.Optimizer, prefix: str = "optim.") -> dict[str, torch.Tensor]:
     """Adam-style optimiser state as flat named tensors (safetensors cannot hold a state_dict)."""
-    out = {}
+    out = {f"{prefix}lr": torch.tensor([g["lr"] for g in opt.param_groups], dtype=torch.float64)}
     for i, st in opt.state_dict()["state"].items():
         for k, v in st.items():
             out[f"{prefix}{i}.{k}"] = v if isinstance(v, torch.Tensor) else torch.tensor(v)
@@ -158,11 +158,16 @@ def load_optimizer_tensors(opt: torch.optim.Optimizer, tensors: dict[str, torch.
     sd = opt.state_dict()
     state: dict[int, dict[str, torch.Tensor]] = {}
     for name, v in tensors.items():
+        if name == f"{prefix}lr":
+            continue
         if name.startswith(prefix):
             i, k = name[len(prefix):].split(".", 1)
             state.setdefault(int(i), {})[k] = v.clone()
     sd["state"] = state
     opt.load_state_dict(sd)
+    if f"{prefix}lr" in tensors:  # a schedule may have changed it
+        for g, lr in zip(opt.param_groups, tensors[f"{prefix}lr"].tolist()):
+            g["lr"] = lr
 
 
 def rng_tensors() -> dict[str, torch.Tensor]:

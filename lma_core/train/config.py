@@ -21,7 +21,16 @@ class PPOConfig:
     minibatch_size: int = 16384
     """Samples per gradient step (clamped to the batch size when the batch is smaller)."""
     lr: float = 2e-5
-    """Adam learning rate."""
+    """Adam learning rate (the initial one with the adaptive schedule)."""
+    lr_schedule: Literal["constant", "adaptive"] = "constant"
+    """"adaptive": after each update divide lr by 1.5 if the approximate KL exceeded 2 x kl_target,
+    multiply by 1.5 if it stayed under kl_target / 2 (rl_games' schedule), within [lr_min, lr_max]."""
+    kl_target: float = 0.008
+    """Target approximate KL per update of the adaptive schedule."""
+    lr_min: float = 1e-6
+    """Lower bound of the adaptive learning rate."""
+    lr_max: float = 1e-3
+    """Upper bound of the adaptive learning rate."""
     adam_eps: float = 1e-5
     """Adam epsilon."""
     gamma: float = 0.99

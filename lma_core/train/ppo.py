@@ -227,11 +227,25 @@ class PPO:
                 n += 1
         self.updates += 1
         out = {k: s / max(n, 1) for k, s in sums.items()}
+        if cfg.lr_schedule == "adaptive":
+            self.adapt_lr(out["losses/approx_kl"])
         var_ret = float(b_ret.var())
         out["charts/explained_variance"] = float("nan") if var_ret == 0 else 1 - float((b_ret - b_val).var()) / var_ret
         out["charts/action_std"] = float(self.log_std.exp().mean())
         out["charts/lr"] = float(self.optimizer.param_groups[0]["lr"])
         return out
+
+    def adapt_lr(self, kl: float) -> float:
+        """rl_games' KL-adaptive step size: keeps each update's policy change near kl_target."""
+        cfg = self.cfg
+        lr = self.optimizer.param_groups[0]["lr"]
+        if kl > 2.0 * cfg.kl_target:
+            lr = max(lr / 1.5, cfg.lr_min)
+        elif kl < 0.5 * cfg.kl_target:
+            lr = min(lr * 1.5, cfg.lr_max)
+        for g in self.optimizer.param_groups:
+            g["lr"] = lr
+        return lr
 
     # --- state for checkpoints ------------------------------------------------------------
     def modules(self) -> dict[str, nn.Module]:

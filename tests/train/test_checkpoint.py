@@ -30,6 +30,7 @@ def _train_a_bit(p: PPO) -> None:
 def test_round_trip_restores_everything(tmp_path):
     a = _ppo(0)
     _train_a_bit(a)
+    a.optimizer.param_groups[0]["lr"] = 4.5e-4  # as an adaptive schedule would leave it
     tensors = {**a.state_tensors(), **ck.optimizer_tensors(a.optimizer), **ck.rng_tensors()}
     ck.save_checkpoint(tmp_path / "c", tensors, {"kind": "test", "arch": {"hidden": [8]}, "env_steps": 5})
     expected_draw = torch.rand(3)
@@ -42,6 +43,7 @@ def test_round_trip_restores_everything(tmp_path):
     assert meta["env_steps"] == 5 and meta["arch"] == {"hidden": [8]}
     for k, v in a.state_tensors().items():
         assert torch.equal(v, b.state_tensors()[k]), k
+    assert b.optimizer.param_groups[0]["lr"] == 4.5e-4
     sa, sb = a.optimizer.state_dict()["state"], b.optimizer.state_dict()["state"]
     assert sa.keys() == sb.keys()
     for i in sa:

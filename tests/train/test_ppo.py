@@ -135,3 +135,14 @@ def test_ppo_learns_pendulum():
     # Random swinging scores about -1200 per 200-step episode; a swung-up pendulum about -200.
     assert first < -900, first
     assert last > -450, (first, last, time.time() - t0)
+
+
+def test_adaptive_lr_follows_kl():
+    cfg = PPOConfig(lr=1e-3, lr_schedule="adaptive", kl_target=0.01, lr_min=1e-4, lr_max=2e-3)
+    ppo = PPO(cfg, GaussianActor(2, 1, (4,)), Critic(2, (4,)), 2, 1)
+    assert ppo.adapt_lr(0.05) == pytest.approx(1e-3 / 1.5)  # KL 0.05 > 2 x 0.01: slow down
+    assert ppo.adapt_lr(0.01) == pytest.approx(1e-3 / 1.5)  # inside [0.005, 0.02]: keep
+    assert ppo.adapt_lr(0.001) == pytest.approx(1e-3)  # under 0.005: speed up
+    for _ in range(10):
+        ppo.adapt_lr(0.0)
+    assert ppo.optimizer.param_groups[0]["lr"] == 2e-3  # clamped at lr_max
