@@ -15,6 +15,7 @@ Per frame: ``local_rot (24, 4)``, ``root_pos (3)``, ``body_pos (24, 3)``, ``body
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Sequence
@@ -28,7 +29,7 @@ from lma_core.motion.amass import read_npz_dict
 from lma_core.motion.clip import SmplClip, continuous_quats
 from lma_core.skeleton import fk
 from lma_core.skeleton.rotations import (quat_angular_velocity, quat_conj, quat_mul, quat_normalize, quat_rotate,
-                                         quat_slerp, wrap_angle)
+                                         quat_slerp, quat_to_axis_angle, wrap_angle)
 
 FORMAT = "lma-motion-library"
 """Value of the ``format`` entry of every library file."""
@@ -54,6 +55,8 @@ class LibraryConfig:
     """Frame rate of every clip in the library (the control rate, paper A.1)."""
     smooth_frames: int = 3
     """Velocities are box-smoothed over this many frames (odd; 1 = raw central differences)."""
+    hinge_damping: float = 0.05
+    """Damping of the hinge-rate solve (rad/s per rad/s): bounds dof_vel where the hinges lock."""
 
 
 def resample(clip: SmplClip, fps: float) -> tuple[np.ndarray, np.ndarray]:
@@ -88,8 +91,7 @@ def continuous_hinges(dof: np.ndarray) -> np.ndarray:
     velocities continuous; both give the same rotation, so poses do not change.
     """
     a = dof.reshape(len(dof), -1, 3)
-    alt = np.stack([a[..., 0] + np.pi, np.pi - a[..., 1], a[..., 2] + np.pi], axis=-1)
-    alt = (alt + np.pi) % (2 * np.pi) - np.pi
+    alt = _alt_branch(a)
     out = a.copy()
     for t in range(1, len(a)):
         d0 = np.abs((a[t] - out[t - 1] + np.pi) % (2 * np.pi) - np.pi).sum(-1)
@@ -98,7 +100,44 @@ def continuous_hinges(dof: np.ndarray) -> np.ndarray:
     return out.reshape(dof.shape)
 
 
-def frame_arrays(local_rot: np.ndarray, root_pos: np.ndarray, fps: float, smooth: int) -> dict[str, np.ndarray]:
+def _alt_branch(dof: np.ndarray | Tensor):
+    """The other hinge solution (a + pi, pi - b, c + pi), wrapped, of (..., 3) angle triples."""
+    lib = torch if isinstance(dof, Tensor) else np
+    a, b, c = dof[..., 0], dof[..., 1], dof[..., 2]
+    alt = lib.stack([a + math.pi, math.pi - b, c + math.pi], -1)
+    return (alt + math.pi) % (2 * math.pi) - math.pi
+
+
+_LOCK_COS = 0.1
+"""|cos b| below which the hinge-rate solve is damped."""
+
+
+def hinge_rates(local_rot: np.ndarray, dof: np.ndarray, fps: float, damping: float) -> np.ndarray:
+    """dof_vel (F, 69) from the local rotations' angular velocities through the hinge Jacobian.
+
+    With R = Rx(a) Ry(b) Rz(c), the child's angular velocity relative to its parent, in the child
+    frame, is ``J [a', b', c']`` with J's columns ``Rz(c)^T Ry(b)^T x, Rz(c)^T y, z``; det J = cos b.
+    Solving by least squares, damped near the gimbal (b = +-90 deg), keeps the rates finite there,
+    where differencing the angles themselves spikes, and makes the rates consistent with the
+    rotations the simulator integrates (MuJoCo turns qvel into body velocities the same way).
+    """
+    q = torch.from_numpy(local_rot[:, 1:].astype(np.float64))
+    step = quat_to_axis_angle(quat_mul(quat_conj(q[:-1]), q[1:])).numpy() * fps  # (F-1, 23, 3) child frame
+    w = np.concatenate([step[:1], 0.5 * (step[1:] + step[:-1]), step[-1:]], axis=0)
+    _, b, c = np.moveaxis(dof.reshape(len(dof), 23, 3), -1, 0)
+    cb, sb, cc, sc = np.cos(b), np.sin(b), np.cos(c), np.sin(c)
+    zero, one = np.zeros_like(b), np.ones_like(b)
+    J = np.stack([np.stack([cc * cb, -sc * cb, sb], -1), np.stack([sc, cc, zero], -1),
+                  np.stack([zero, zero, one], -1)], axis=-1)  # (F, 23, 3, 3), columns as above
+    JT = np.swapaxes(J, -1, -2)
+    # damp only near the lock (|cos b| < 0.1, b beyond ~84 deg): elsewhere the solve is exact
+    lam2 = damping ** 2 * np.clip(1.0 - (cb / _LOCK_COS) ** 2, 0.0, None)
+    rates = np.linalg.solve(JT @ J + lam2[..., None, None] * np.eye(3), np.einsum("fjab,fjb->fja", JT, w))
+    return rates.reshape(len(dof), 69)
+
+
+def frame_arrays(local_rot: np.ndarray, root_pos: np.ndarray, fps: float, smooth: int,
+                 damping: float = 0.05) -> dict[str, np.ndarray]:
     """Every per-frame array of one clip already at the library rate."""
     q = torch.from_numpy(local_rot)
     pos, rot = fk.forward_kinematics(q, torch.from_numpy(root_pos))
@@ -108,7 +147,7 @@ def frame_arrays(local_rot: np.ndarray, root_pos: np.ndarray, fps: float, smooth
         body_vel = np.gradient(pos.numpy(), 1.0 / fps, axis=0)
         fwd = quat_angular_velocity(rot[:-1], rot[1:], 1.0 / fps).numpy()  # (n-1, 24, 3)
         ang = np.concatenate([fwd[:1], 0.5 * (fwd[1:] + fwd[:-1]), fwd[-1:]], axis=0)
-        dof_vel = np.gradient(np.unwrap(dof, axis=0), 1.0 / fps, axis=0)
+        dof_vel = hinge_rates(local_rot, dof, fps, damping)
     else:
         body_vel, ang, dof_vel = (np.zeros((1, 24, 3)), np.zeros((1, 24, 3)), np.zeros((1, 69)))
     return {"local_rot": local_rot, "root_pos": root_pos, "body_pos": pos.numpy(),
@@ -202,6 +241,14 @@ class MotionLibrary:
                 out[k] = wrap_angle(a + wrap_angle(b - a) * w)
             else:
                 out[k] = a + (b - a) * w
+        # Angles interpolated linearly between frames drift from the slerped rotation; decompose the
+        # rotation itself and keep the branch nearest the interpolated angles (qpos == local_rot).
+        lin = out["dof_pos"].reshape(-1, 23, 3)
+        exact = fk.local_quat_to_dof(out["local_rot"]).reshape(-1, 23, 3)
+        alt = _alt_branch(exact)
+        d0 = wrap_angle(exact - lin).abs().sum(-1, keepdim=True)
+        d1 = wrap_angle(alt - lin).abs().sum(-1, keepdim=True)
+        out["dof_pos"] = torch.where(d1 < d0, alt, exact).reshape(-1, 69)
         root_q = out["body_rot"][:, 0]
         out["root_rot"] = root_q
         out["qpos"] = torch.cat([out["root_pos"], root_q, out["dof_pos"]], dim=-1)
@@ -272,7 +319,7 @@ def build_library(clips: Sequence[SmplClip], cfg: LibraryConfig | None = None) -
     frames, meta = [], []
     for c in clips:
         rot, pos = resample(c, cfg.fps)
-        for k, v in frame_arrays(rot, pos, cfg.fps, cfg.smooth_frames).items():
+        for k, v in frame_arrays(rot, pos, cfg.fps, cfg.smooth_frames, cfg.hinge_damping).items():
             parts[k].append(v)
         frames.append(len(rot))
         meta.append({**c.meta, "source": c.source, "warnings": list(c.warnings), "source_fps": c.fps})

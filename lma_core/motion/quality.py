@@ -73,6 +73,8 @@ class ClipQuality:
     """Fastest joint speed over the clip, m/s (finite differences)."""
     max_speed_ratio: float
     """Largest frame-to-frame jump relative to the joint's own 99th-percentile speed: spikes stand out."""
+    max_body_turn_rate: float
+    """Fastest body rotation over the clip, rad/s (frame-to-frame angle of the world rotations)."""
 
     def as_dict(self) -> dict[str, float]:
         """JSON-ready numbers."""
@@ -90,10 +92,12 @@ def clip_quality(clip: SmplClip, floor_tol: float = 0.03) -> ClipQuality:
         p99 = np.maximum(np.percentile(speed, 99, axis=0), 0.5)
         ratio = float((speed / p99).max())
         vmax = float(speed.max())
+        dots = np.clip(np.abs(np.sum(rot[1:] * rot[:-1], axis=-1)), 0.0, 1.0)
+        turn = float((2 * np.arccos(dots)).max() * clip.fps)
     else:
-        ratio, vmax = 0.0, 0.0
+        ratio, vmax, turn = 0.0, 0.0, 0.0
     return ClipQuality(
         foot_on_floor_frac=float(np.mean(np.abs(h) <= floor_tol)), median_lowest_sole=float(np.median(h)),
         min_lowest_sole=float(h.min()), max_bone_length_error=float(np.abs(bones - ref).max()),
-        max_joint_speed=vmax, max_speed_ratio=ratio,
+        max_joint_speed=vmax, max_speed_ratio=ratio, max_body_turn_rate=turn,
     )

@@ -29,9 +29,9 @@ from lma_core.motion.alignment import SMPL_INDEX, SMPL_PARENTS, SMPL_REST, UPPER
 from lma_core.motion.clip import SmplClip, continuous_quats
 from lma_core.motion.joint_maps import JointMap
 from lma_core.motion.floor import FloorConfig, face_plus_x, place_on_floor
-from lma_core.motion.source import SourceMotion
+from lma_core.motion.source import SourceMotion, tree_fk
 from lma_core.skeleton import smpl
-from lma_core.skeleton.rotations import matrix_to_quat
+from lma_core.skeleton.rotations import matrix_to_quat, quat_slerp, quat_to_matrix
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -54,6 +54,10 @@ class RetargetConfig:
     """Coarse grid of twist angles tried per joint over a full turn (then refined 10x around the best)."""
     max_joint_speed: float = 25.0
     """A source joint faster than this (m/s, scaled) is a glitch: trimmed at the clip ends, warned inside."""
+    max_joint_turn_rate: float = 40.0
+    """A local rotation turning faster than this (rad/s) and back within ``max_flip_s`` is a glitch."""
+    max_flip_s: float = 0.25
+    """Longest rotation flip (s) that is repaired; longer ones are taken as real motion."""
     max_trim_fraction: float = 0.05
     """At most this fraction of frames is trimmed from each end as glitches."""
 
@@ -73,7 +77,13 @@ class _Retarget:
         self.Gs, self.Ps = src.global_transforms()
         self.top = next(u for u in UPPER if u in self.S)
         self._scale(units if units is not None else (jmap.units if jmap.units is not None else src.unit_scale))
-        self._trim_glitches()
+        keep = self._trim_glitches()
+        local, n_fixed = repair_rotation_spikes(src.local_rot[keep], src.fps, cfg.max_joint_turn_rate, cfg.max_flip_s)
+        if n_fixed:
+            self.warnings.append(f"repaired {n_fixed} rotation flip(s) (a joint turning faster than "
+                                 f"{cfg.max_joint_turn_rate:g} rad/s and back within {cfg.max_flip_s:g} s)")
+            self.Gs, self.Ps = tree_fk(local, src.local_pos[keep], src.parents)
+        self.meta["repaired_rotation_spikes"] = n_fixed
         self._up(up_axis or jmap.up_axis or src.up_axis)
 
     def _scale(self, units) -> None:
@@ -98,7 +108,7 @@ class _Retarget:
         self.s = smpl_leg / src_leg if self.cfg.scale_to_smpl else mpu
         self.meta["scale"] = self.s
 
-    def _trim_glitches(self) -> None:
+    def _trim_glitches(self) -> slice:
         """Drop leading/trailing frames that jump (CMU files often start with a calibration pose)."""
         mapped = list(self.S.values())
         speed = np.linalg.norm(np.diff(self.Ps[:, mapped], axis=0), axis=-1).max(axis=1) * self.src.fps * self.s
@@ -118,6 +128,7 @@ class _Retarget:
             self.warnings.append(f"{int(interior.sum())} frame steps jump faster than {self.cfg.max_joint_speed:g} m/s "
                                  f"(first at frame {first + int(np.argmax(interior))})")
         self.meta["trimmed_frames"] = [first, n - 1 - last]
+        return slice(first, last + 1)
 
     def _up(self, up: str | None) -> None:
         if up is None:
@@ -174,6 +185,61 @@ class _Retarget:
         self.warnings += warns
         return SmplClip(name=self.src.name, fps=self.src.fps, local_rot=q_body, root_pos=root,
                         source=self.src.path, warnings=tuple(self.warnings), meta=self.meta)
+
+
+def repair_rotation_spikes(local_rot: np.ndarray, fps: float, max_rate: float, max_flip_s: float) -> tuple[np.ndarray, int]:
+    """Undo short rotation flips of any joint: (F, J, 3, 3) local rotations -> repaired copy, count.
+
+    Mocap exports sometimes flip a joint by ~180 degrees for a few frames (a CC hand in CMU
+    06_15, a toe in 06_08): the rotation jumps faster than ``max_rate`` and, at most
+    ``max_flip_s`` later, jumps back to where it was. The frames in between get the slerp of the
+    frames around them. A flip that has not come back when the clip ends (or that started with
+    it) within that time keeps the rotation from the other side. Real fast motion, which does not
+    come back, is left alone.
+    """
+    n = len(local_rot)
+    if n < 3:
+        return local_rot, 0
+    lim, w = max_rate / fps, max(1, int(round(max_flip_s * fps)))
+    q = matrix_to_quat(torch.from_numpy(local_rot)).numpy()  # (F, J, 4)
+
+    def ang(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        return 2 * np.arccos(np.clip(np.abs(np.sum(a * b, axis=-1)), 0.0, 1.0))
+
+    steps = ang(q[:-1], q[1:])  # (F-1, J): step t goes from frame t to t+1
+
+    def calm(j: int, t: int, a: int, b: int) -> bool:
+        """Steps a..b-1 of joint j are small next to the jump at step t (and there is a side at all)."""
+        return b > a and bool(np.all(steps[a:b, j] < 0.5 * steps[t, j]))
+    out, fixed = local_rot, 0
+    for j in np.flatnonzero((steps > lim).any(axis=0)):
+        jumps = list(np.flatnonzero(steps[:, j] > lim))
+        first = jumps[0]
+        while jumps:
+            t1 = jumps.pop(0)
+            # a flip: jump out, a plateau (small steps), jump back to near where it left
+            partner = next((t2 for t2 in jumps if t2 - t1 <= w and
+                            ang(q[t1, j], q[t2 + 1, j]) < 0.75 * min(steps[t1, j], steps[t2, j]) and
+                            np.all(steps[t1 + 1:t2, j] < 0.5 * min(steps[t1, j], steps[t2, j]))), None)
+            if partner is not None:
+                lo, hi, ends = t1, partner + 1, (q[t1, j], q[partner + 1, j])
+                jumps = [t for t in jumps if t > partner]
+            elif n - 1 - t1 <= w and not jumps and calm(j, t1, max(0, t1 - w), t1) and calm(j, t1, t1 + 1, n - 1):
+                # flipped until the end: hold the frame before
+                lo, hi, ends = t1, n, (q[t1, j], q[t1, j])
+            elif t1 == first and t1 + 1 <= w and calm(j, t1, 0, t1) and calm(j, t1, t1 + 1, t1 + 1 + w):
+                lo, hi, ends = -1, t1 + 1, (q[t1 + 1, j], q[t1 + 1, j])  # flipped from the start
+            else:
+                continue
+            if out is local_rot:
+                out = local_rot.copy()
+            ks = np.arange(lo + 1, hi)
+            u = torch.from_numpy((ks - lo) / (hi - lo))[:, None]
+            mid = quat_slerp(torch.from_numpy(ends[0]).expand(len(ks), 4), torch.from_numpy(ends[1]).expand(len(ks), 4), u)
+            q[ks, j] = mid.numpy()
+            out[ks, j] = quat_to_matrix(mid).numpy()
+            fixed += 1
+    return out, fixed
 
 
 def retarget(src: SourceMotion, jmap: JointMap, cfg: RetargetConfig | None = None, *,

@@ -77,7 +77,9 @@ def test_velocities_against_analytic_motion() -> None:
     k = 3 * (knee - 1)
     want = np.stack([0 * t, 3 * t, 0 * t], 1)  # stored wrapped to [-pi, pi]
     np.testing.assert_allclose((c["dof_pos"][:, k:k + 3] - want + np.pi) % (2 * np.pi) - np.pi, 0.0, atol=1e-5)
-    np.testing.assert_allclose(c["dof_vel"][:, k + 1], 3.0, atol=1e-3)
+    free = np.abs(np.cos(3 * t)) > 0.1  # away from the hinge lock at b = +-90 deg the rate is exact
+    np.testing.assert_allclose(c["dof_vel"][free, k + 1], 3.0, atol=1e-6)
+    np.testing.assert_allclose(c["dof_vel"][~free, k + 1], 3.0, rtol=0.01)  # damped there, still close
     # Root: qvel's angular part is in the pelvis frame (about its own z, which is world z here).
     s = lib.sample(torch.tensor([0]), torch.tensor([0.5]))
     np.testing.assert_allclose(s["qvel"][0, 3:6].numpy(), [0.0, 0.0, 2.0], atol=1e-4)

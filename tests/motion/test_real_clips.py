@@ -15,7 +15,8 @@ from lma_core.motion.bvh import read_bvh
 from lma_core.motion.deepmimic import read_deepmimic
 from lma_core.motion.joint_maps import SHIPPED, detect_joint_map
 from lma_core.motion.quality import clip_quality
-from lma_core.motion.retarget import retarget
+from lma_core.motion.retarget import RetargetConfig, repair_rotation_spikes, retarget
+from lma_core.motion.source import tree_fk
 from lma_core.skeleton import fk, smpl
 
 GROUNDED = {
@@ -34,7 +35,10 @@ LIMBS = [("left_hip", "left_knee"), ("left_knee", "left_ankle"), ("right_hip", "
 def _bone_angles(src, jmap, clip) -> np.ndarray:
     """Median angle (deg) between each source limb and the same SMPL limb over the clip."""
     first, last = clip.meta["trimmed_frames"]
-    _, ps = src.global_transforms(slice(first, src.num_frames - last))
+    keep = slice(first, src.num_frames - last)
+    cfg = RetargetConfig()
+    local, _ = repair_rotation_spikes(src.local_rot[keep], src.fps, cfg.max_joint_turn_rate, cfg.max_flip_s)
+    _, ps = tree_fk(local, src.local_pos[keep], src.parents)  # the source as the retargeter saw it
     ps = ps @ up_to_zup_matrix(clip.meta["up_axis"]).T
     pos, _ = fk.forward_kinematics_np(clip.local_rot, clip.root_pos)
     body = lambda n: smpl.SMPL_TO_BODY[smpl.SMPL_JOINTS.index(n)]

@@ -128,3 +128,25 @@ def test_joint_map_files_and_errors(tmp_path: Path) -> None:
     alias = joint_map_from_dict({"Pelvis": "a", "L_Hip": "b", "R_Hip": "c", "L_Knee": "d", "R_Knee": "e",
                                  "L_Ankle": "f", "R_Ankle": "g", "Spine1": "h"})
     assert alias.joints["spine1"] == "h" and alias.joints["left_ankle"] == "f"
+
+
+def test_rotation_flips_are_repaired_but_fast_motion_is_kept() -> None:
+    from scipy.spatial.transform import Rotation
+
+    from lma_core.motion.retarget import repair_rotation_spikes
+
+    fps, n = 60.0, 60
+    t = np.arange(n) / fps
+    smooth = Rotation.from_rotvec(np.stack([2.0 * t, 0 * t, 0 * t], 1)).as_matrix()  # 2 rad/s about x
+    flip = Rotation.from_rotvec([0, 0, np.pi]).as_matrix()
+    rot = np.stack([smooth, smooth.copy(), smooth.copy()], axis=1)  # (F, 3 joints, 3, 3)
+    rot[20:24, 0] = flip @ rot[20:24, 0]  # joint 0: flipped for 4 frames, then back
+    rot[55:, 1] = flip @ rot[55:, 1]  # joint 1: flipped for the last 5 frames
+    spin = Rotation.from_rotvec(np.stack([0 * t, 0 * t, 60.0 * t], 1)).as_matrix()  # 60 rad/s, never back
+    rot[:, 2] = spin
+    fixed, count = repair_rotation_spikes(rot, fps, max_rate=40.0, max_flip_s=0.25)
+    assert count == 2
+    err = lambda a, b: Rotation.from_matrix(np.swapaxes(a, -1, -2) @ b).magnitude()
+    assert err(fixed[:, 0], smooth).max() < 1e-6  # the flipped frames lie on the smooth path again
+    assert err(fixed[:55, 1], smooth[:55]).max() < 1e-9 and err(fixed[55:, 1], smooth[54]).max() < 1e-6  # held
+    np.testing.assert_allclose(fixed[:, 2], spin)  # real fast turning is not a glitch
