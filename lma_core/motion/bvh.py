@@ -24,6 +24,9 @@ from lma_core.motion.source import MAX_FPS, MIN_FPS, SourceMotion, check_finite
 MAX_JOINTS = 2000
 """More joints than this is not a character rig: refuse instead of allocating huge arrays."""
 
+MAX_ABS_VALUE = 1e7
+"""No channel of a real clip (degrees, or positions in any unit) comes near this."""
+
 MAX_VALUES = 200_000_000
 """Upper bound on frames x channels read from one file (about 1.6 GB of float64)."""
 
@@ -60,7 +63,7 @@ class _Tokens:
             v = float(t)
         except ValueError:
             raise InputFileError(self.path, f"hierarchy: expected a number for {what}, found {t!r}") from None
-        if not np.isfinite(v):
+        if not np.isfinite(v) or abs(v) > MAX_ABS_VALUE:
             raise InputFileError(self.path, f"hierarchy: {what} is {t}")
         return v
 
@@ -180,6 +183,9 @@ def _parse_motion(text: str, n_channels: int, path: Path) -> tuple[np.ndarray, f
         bad = next(t for t in toks if not _is_float(t))
         raise InputFileError(path, f"MOTION data holds a non-number {bad[:40]!r}") from None
     check_finite(path, "MOTION data (frame, channel)", values)
+    if values.size and np.abs(values).max() > MAX_ABS_VALUE:
+        f, c = np.unravel_index(int(np.abs(values).argmax()), values.shape)
+        raise InputFileError(path, f"absurd value {values[f, c]:g} in MOTION data (frame {f}, channel {c})")
     return values, snap_fps(1.0 / frame_time)
 
 

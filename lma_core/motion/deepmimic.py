@@ -110,6 +110,8 @@ def read_deepmimic(path: str | Path) -> SourceMotion:
     except (TypeError, ValueError):
         raise InputFileError(path, "frames hold values that are not numbers") from None
     check_finite(path, "Frames (frame, value)", data)
+    if np.abs(data).max() > 1e6:
+        raise InputFileError(path, f"absurd value {data.flat[int(np.abs(data).argmax())]:g} in Frames")
     durations = data[:-1, 0] if len(data) > 1 else data[:, 0]
     dt = float(np.median(durations))
     if not (dt > 0 and MIN_FPS <= 1.0 / dt <= MAX_FPS):

@@ -8,8 +8,10 @@ reference-state initialisation. All arrays are frame-concatenated over clips (``
 ``clip_frames``), body order, w-first quaternions, world Z-up, float32 on disk.
 
 Per frame: ``local_rot (24, 4)``, ``root_pos (3)``, ``body_pos (24, 3)``, ``body_rot (24, 4)``,
-``body_vel (24, 3)`` and ``body_ang_vel (24, 3)`` (world frame, smoothed central differences),
-``dof_pos (69)`` (hinge angles x, y, z of bodies 1..23, in [-pi, pi]) and ``dof_vel (69)``.
+``body_vel (24, 3)`` and ``body_ang_vel (24, 3)`` (world frame, body origins), ``dof_pos (69)``
+(hinge angles x, y, z of bodies 1..23, in [-pi, pi]) and ``dof_vel (69)``. Root velocity and
+hinge rates are smoothed central differences; body velocities follow from them by velocity
+kinematics, so they are exactly what the simulator shows for a state set from ``qvel``.
 """
 
 from __future__ import annotations
@@ -27,9 +29,9 @@ from torch import Tensor
 from lma_core.errors import InputFileError, LmaError
 from lma_core.motion.amass import read_npz_dict
 from lma_core.motion.clip import SmplClip, continuous_quats
-from lma_core.skeleton import fk
+from lma_core.skeleton import fk, smpl
 from lma_core.skeleton.rotations import (quat_angular_velocity, quat_conj, quat_mul, quat_normalize, quat_rotate,
-                                         quat_slerp, quat_to_axis_angle, wrap_angle)
+                                         quat_slerp, quat_to_axis_angle, quat_to_matrix, wrap_angle)
 
 FORMAT = "lma-motion-library"
 """Value of the ``format`` entry of every library file."""
@@ -112,47 +114,74 @@ _LOCK_COS = 0.1
 """|cos b| below which the hinge-rate solve is damped."""
 
 
+def hinge_jacobian(dof: np.ndarray) -> np.ndarray:
+    """(F, 23, 3, 3) J with child-frame relative angular velocity = J @ [a', b', c'] for Rx(a) Ry(b) Rz(c).
+
+    Columns ``Rz(c)^T Ry(b)^T x, Rz(c)^T y, z``; det J = cos b (the gimbal at b = +-90 deg).
+    """
+    _, b, c = np.moveaxis(dof.reshape(len(dof), 23, 3), -1, 0)
+    cb, sb, cc, sc = np.cos(b), np.sin(b), np.cos(c), np.sin(c)
+    zero, one = np.zeros_like(b), np.ones_like(b)
+    return np.stack([np.stack([cc * cb, -sc * cb, sb], -1), np.stack([sc, cc, zero], -1),
+                     np.stack([zero, zero, one], -1)], axis=-1)
+
+
 def hinge_rates(local_rot: np.ndarray, dof: np.ndarray, fps: float, damping: float) -> np.ndarray:
     """dof_vel (F, 69) from the local rotations' angular velocities through the hinge Jacobian.
 
-    With R = Rx(a) Ry(b) Rz(c), the child's angular velocity relative to its parent, in the child
-    frame, is ``J [a', b', c']`` with J's columns ``Rz(c)^T Ry(b)^T x, Rz(c)^T y, z``; det J = cos b.
-    Solving by least squares, damped near the gimbal (b = +-90 deg), keeps the rates finite there,
-    where differencing the angles themselves spikes, and makes the rates consistent with the
-    rotations the simulator integrates (MuJoCo turns qvel into body velocities the same way).
+    Least squares, damped near the gimbal, keeps the rates finite there (differencing the angles
+    spikes) and consistent with the rotations the simulator integrates.
     """
     q = torch.from_numpy(local_rot[:, 1:].astype(np.float64))
     step = quat_to_axis_angle(quat_mul(quat_conj(q[:-1]), q[1:])).numpy() * fps  # (F-1, 23, 3) child frame
     w = np.concatenate([step[:1], 0.5 * (step[1:] + step[:-1]), step[-1:]], axis=0)
-    _, b, c = np.moveaxis(dof.reshape(len(dof), 23, 3), -1, 0)
-    cb, sb, cc, sc = np.cos(b), np.sin(b), np.cos(c), np.sin(c)
-    zero, one = np.zeros_like(b), np.ones_like(b)
-    J = np.stack([np.stack([cc * cb, -sc * cb, sb], -1), np.stack([sc, cc, zero], -1),
-                  np.stack([zero, zero, one], -1)], axis=-1)  # (F, 23, 3, 3), columns as above
+    J = hinge_jacobian(dof)
     JT = np.swapaxes(J, -1, -2)
+    cb = np.cos(dof.reshape(len(dof), 23, 3)[..., 1])
     # damp only near the lock (|cos b| < 0.1, b beyond ~84 deg): elsewhere the solve is exact
     lam2 = damping ** 2 * np.clip(1.0 - (cb / _LOCK_COS) ** 2, 0.0, None)
     rates = np.linalg.solve(JT @ J + lam2[..., None, None] * np.eye(3), np.einsum("fjab,fjb->fja", JT, w))
     return rates.reshape(len(dof), 69)
 
 
+def body_velocities(pos: np.ndarray, rot: np.ndarray, dof: np.ndarray, root_vel: np.ndarray,
+                    root_ang_vel: np.ndarray, dof_vel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """World linear and angular velocities (F, 24, 3) of every body origin from root velocity and dof_vel.
+
+    The same velocity kinematics MuJoCo applies to qvel: w_j = w_p + R_j J_j dq_j and
+    v_j = v_p + w_p x (p_j - p_p). So a reference state set from ``qvel`` moves its bodies with
+    exactly the library's ``body_vel`` / ``body_ang_vel``.
+    """
+    R = quat_to_matrix(torch.from_numpy(rot)).numpy()  # (F, 24, 3, 3)
+    rel = np.einsum("fjab,fjb->fja", hinge_jacobian(dof), dof_vel.reshape(len(dof), 23, 3))
+    v = np.zeros_like(pos)
+    w = np.zeros_like(pos)
+    v[:, 0], w[:, 0] = root_vel, root_ang_vel
+    for j, p in enumerate(smpl.BODY_PARENTS):
+        if p < 0:
+            continue
+        w[:, j] = w[:, p] + np.einsum("fab,fb->fa", R[:, j], rel[:, j - 1])
+        v[:, j] = v[:, p] + np.cross(w[:, p], pos[:, j] - pos[:, p])
+    return v, w
+
+
 def frame_arrays(local_rot: np.ndarray, root_pos: np.ndarray, fps: float, smooth: int,
                  damping: float = 0.05) -> dict[str, np.ndarray]:
     """Every per-frame array of one clip already at the library rate."""
     q = torch.from_numpy(local_rot)
-    pos, rot = fk.forward_kinematics(q, torch.from_numpy(root_pos))
+    pos_t, rot_t = fk.forward_kinematics(q, torch.from_numpy(root_pos))
+    pos, rot = pos_t.numpy(), continuous_quats(rot_t.numpy())
     dof = continuous_hinges(fk.local_quat_to_dof(q).numpy())
-    n = len(local_rot)
-    if n > 1:
-        body_vel = np.gradient(pos.numpy(), 1.0 / fps, axis=0)
-        fwd = quat_angular_velocity(rot[:-1], rot[1:], 1.0 / fps).numpy()  # (n-1, 24, 3)
-        ang = np.concatenate([fwd[:1], 0.5 * (fwd[1:] + fwd[:-1]), fwd[-1:]], axis=0)
-        dof_vel = hinge_rates(local_rot, dof, fps, damping)
+    if len(local_rot) > 1:
+        root_vel = _smooth(np.gradient(root_pos, 1.0 / fps, axis=0), smooth)
+        fwd = quat_angular_velocity(rot_t[:-1, 0], rot_t[1:, 0], 1.0 / fps).numpy()
+        root_ang = _smooth(np.concatenate([fwd[:1], 0.5 * (fwd[1:] + fwd[:-1]), fwd[-1:]], axis=0), smooth)
+        dof_vel = _smooth(hinge_rates(local_rot, dof, fps, damping), smooth)
     else:
-        body_vel, ang, dof_vel = (np.zeros((1, 24, 3)), np.zeros((1, 24, 3)), np.zeros((1, 69)))
-    return {"local_rot": local_rot, "root_pos": root_pos, "body_pos": pos.numpy(),
-            "body_rot": continuous_quats(rot.numpy()), "body_vel": _smooth(body_vel, smooth),
-            "body_ang_vel": _smooth(ang, smooth), "dof_pos": dof, "dof_vel": _smooth(dof_vel, smooth)}
+        root_vel, root_ang, dof_vel = np.zeros((1, 3)), np.zeros((1, 3)), np.zeros((1, 69))
+    body_vel, body_ang = body_velocities(pos, rot, dof, root_vel, root_ang, dof_vel)
+    return {"local_rot": local_rot, "root_pos": root_pos, "body_pos": pos, "body_rot": rot, "body_vel": body_vel,
+            "body_ang_vel": body_ang, "dof_pos": dof, "dof_vel": dof_vel}
 
 
 class MotionLibrary:

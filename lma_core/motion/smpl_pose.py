@@ -35,6 +35,9 @@ _P_QUAT = torch.tensor([0.5, 0.5, 0.5, 0.5], dtype=torch.float64)
 FPS_KEYS = ("mocap_framerate", "mocap_frame_rate", "fps", "frame_rate", "framerate")
 """Keys a pose file may keep its frame rate under."""
 
+MAX_TRANSLATION = 1e5
+"""Metres; a clip wandering further than this is corrupt."""
+
 MAX_FRAMES = 10_000_000
 """More frames than this is not a motion clip."""
 
@@ -173,6 +176,8 @@ def clip_from_pose_dict(path: str | Path, name: str, d: Mapping[str, Any], *, fp
         pelvis = trans + smpl.NEUTRAL_PELVIS_REST_YUP
     if pelvis.shape != (f, 3):
         raise InputFileError(path, f"translations have shape {pelvis.shape}, expected ({f}, 3)")
+    if np.abs(pelvis).max() > MAX_TRANSLATION:
+        raise InputFileError(path, f"translations reach {np.abs(pelvis).max():g} m: not a motion clip")
     up = up_axis or default_up or detect_up_axis(aa)
     try:
         axes.parse_axis(up)
