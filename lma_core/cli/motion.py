@@ -121,7 +121,7 @@ def preview(
         from lma_core.motion.preview import render_strip
 
         if out.suffix.lower() != ".png":
-            raise ConfigError("--out", "suffix", f"{out.suffix or 'no suffix'}: previews are PNG images (USD export is `lma rally`'s job)")
+            raise ConfigError("--out", "suffix", f"{out.suffix or 'no suffix'}: previews are PNG images (.usd previews are not implemented yet)")
         pos, fps, name = _load_positions(source, clip, joint_map, units)
         render_strip(pos, fps, out, title=name, panels=panels)
         typer.echo(f"wrote {out}")

@@ -54,8 +54,13 @@ def _as_float_array(path: str | Path, key: str, v: Any, ndim_min: int = 1) -> np
     return a
 
 
-def read_fps(path: str | Path, d: Mapping[str, Any], default: float | None) -> float:
-    """Frame rate from the first of FPS_KEYS present (or ``default``), checked for sanity."""
+def read_fps(path: str | Path, d: Mapping[str, Any], override: float | None) -> float:
+    """``override`` if given (the user's --fps), else the first of FPS_KEYS present; checked for sanity."""
+    if override is not None:
+        fps = float(override)
+        if not (MIN_FPS <= fps <= MAX_FPS):
+            raise InputFileError(path, f"--fps {fps:g} is outside [{MIN_FPS:g}, {MAX_FPS:g}]")
+        return snap_fps(fps)
     for k in FPS_KEYS:
         if k in d:
             a = _as_float_array(path, k, d[k], ndim_min=0).reshape(-1)
@@ -64,9 +69,7 @@ def read_fps(path: str | Path, d: Mapping[str, Any], default: float | None) -> f
             fps = float(a[0])
             break
     else:
-        if default is None:
-            raise InputFileError(path, f"no frame rate (none of {', '.join(FPS_KEYS)}); give --fps")
-        fps = float(default)
+        raise InputFileError(path, f"no frame rate (none of {', '.join(FPS_KEYS)}); give --fps")
     if not (MIN_FPS <= fps <= MAX_FPS):
         raise InputFileError(path, f"absurd frame rate {fps:g} fps (expected {MIN_FPS:g}-{MAX_FPS:g})")
     return snap_fps(fps)

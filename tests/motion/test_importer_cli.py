@@ -111,3 +111,50 @@ def test_fuzz_whole_pipeline(folder: Path, tmp_path: Path, data) -> None:
     except LmaError:
         return
     assert np.all(np.isfinite(clip.local_rot)) and np.all(np.isfinite(clip.root_pos))
+
+
+def test_fps_option_overrides_every_format(folder: Path, tmp_path: Path) -> None:
+    opts = ImportOptions(joint_map=joint_map_from_dict(smpl_joint_map()), fps=60.0)
+    (clip,) = import_file(folder / "good.bvh", opts)  # written at 30 fps
+    assert clip.fps == 60.0 and clip.duration == pytest.approx(59 / 60)
+    f = tmp_path / "a.npz"
+    np.savez(f, poses=np.zeros((10, 72)), trans=np.zeros((10, 3)), mocap_framerate=np.array(120.0))
+    assert import_file(f, ImportOptions(fps=30.0))[0].fps == 30.0
+    assert import_file(f)[0].fps == 120.0
+    with pytest.raises(LmaError, match="outside"):
+        import_file(f, ImportOptions(fps=0.0))
+
+
+@settings(max_examples=80, deadline=None)
+@given(d=st.dictionaries(st.sampled_from(["joints", "units", "up_axis", "name", "pelvis", "left_hip", "bogus"]),
+                         st.one_of(st.none(), st.integers(), st.floats(allow_nan=True), st.text(max_size=5),
+                                   st.dictionaries(st.text(max_size=8), st.one_of(st.text(max_size=6), st.integers()),
+                                                   max_size=9)), max_size=5))
+def test_fuzz_joint_map_dicts(d) -> None:
+    from lma_core.errors import ConfigError
+
+    try:
+        m = joint_map_from_dict(d)
+    except ConfigError:
+        return
+    assert all(isinstance(v, str) for v in m.joints.values())
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(flips=st.lists(st.tuples(st.integers(0, 10**6), st.integers(0, 255)), min_size=1, max_size=6),
+       cut=st.one_of(st.none(), st.integers(0, 10**6)))
+def test_fuzz_corrupt_library_files(imported, tmp_path: Path, flips, cut) -> None:
+    from lma_core.errors import InputFileError
+
+    raw = bytearray(imported[0].read_bytes())
+    for i, v in flips:
+        raw[i % len(raw)] = v
+    if cut is not None:
+        raw = raw[: cut % len(raw)]
+    p = tmp_path / "corrupt.npz"
+    p.write_bytes(bytes(raw))
+    try:
+        lib = MotionLibrary.load(p)
+    except InputFileError:
+        return
+    assert lib.num_frames == sum(lib.clip_frames)
