@@ -101,7 +101,7 @@ def plot_curves(csv_path: str | Path, png_path: str | Path, names: list[str]) ->
     fig, axes = plt.subplots(rows, cols, figsize=(4.5 * cols, 3.2 * rows), squeeze=False)
     for ax, name in zip(axes.flat, names):
         s, v = series[name]
-        ax.plot(s, v, lw=0.8)
+        ax.plot(s, v, lw=0.8, marker="o" if len(s) < 30 else None, ms=3)
         ax.set_title(name, fontsize=9)
         ax.set_xlabel("env steps", fontsize=8)
         ax.tick_params(labelsize=7)
