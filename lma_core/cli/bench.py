@@ -25,3 +25,19 @@ def bench_sim(
         from lma_core.sim.bench_sim import run_bench
 
         print_json(run_bench(seconds=seconds, worlds=worlds, sports=tuple(sport)))
+
+
+@app.command("env")
+def bench_env(
+    quick: bool = typer.Option(False, "--quick", help="Only 1 and 16 worlds, shorter timings (about 30 s)."),
+    sport: list[str] = typer.Option(["table_tennis", "tennis"], help="Sports to time (repeatable)."),
+    worlds: list[int] = typer.Option([], help="World counts (repeatable; default 1 16 64 256, quick 1 16)."),
+    as_json: bool = typer.Option(True, "--json/--no-json", help="JSON output (always on; kept for symmetry with other benches)."),
+) -> None:
+    """Env steps/s of SportVecEnv (1 and 2 players, N worlds, all cores) and the ratio to raw physics."""
+    from lma_core.cli.common import print_json, user_errors
+
+    with user_errors():
+        from lma_core.sim.bench_env import run_bench_env
+
+        print_json(run_bench_env(quick=quick, sports=tuple(sport), worlds=tuple(worlds) or None))

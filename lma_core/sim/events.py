@@ -154,6 +154,8 @@ class Rally:
 
     def end_point(self, mask: Tensor, who: Tensor, reason: str) -> None:
         """The point ends in the masked live worlds by a fault of ``who (N,)`` (MACHINE: relaunch)."""
+        if not bool(mask.any()):  # the common case; skips a dozen tensor ops
+            return
         m = mask & ~self.over & ~self.relaunch
         machine = m & (who == MACHINE)
         player = m & (who != MACHINE)
@@ -164,6 +166,8 @@ class Rally:
 
     def missed_or_out(self, mask: Tensor, reason_if_out: str = "out") -> None:
         """A dead ball: the receiver's miss after a legal bounce, else the striker's fault."""
+        if not bool(mask.any()):
+            return
         self.end_point(mask & self.bounced, self.receiver(), "missed")
         self.end_point(mask & ~self.bounced, self.striker, reason_if_out)
 

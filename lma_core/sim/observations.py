@@ -29,7 +29,7 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
-from lma_core.skeleton.rotations import heading_quat_inv, quat_mul, quat_rotate, quat_to_6d
+from lma_core.skeleton.rotations import quat_to_matrix
 
 NUM_BODIES = 24
 PROPRIO_DIM = 1 + 3 * (NUM_BODIES - 1) + 6 * NUM_BODIES + 3 * NUM_BODIES + 3 * NUM_BODIES
@@ -40,16 +40,43 @@ OPPONENT_DIM = 6
 """Size of one entry of s_mi."""
 
 
+def _yaw_frame(root_quat: Tensor) -> tuple[Tensor, Tensor]:
+    """cos and sin of the heading (yaw of the pelvis x axis on the ground), shapes ``(...)``."""
+    w, x, y, z = root_quat.unbind(-1)
+    # first column of the rotation matrix, x and y components
+    hx = 1 - 2 * (y * y + z * z)
+    hy = 2 * (x * y + w * z)
+    norm = torch.sqrt(hx * hx + hy * hy).clamp_min(1e-9)
+    return hx / norm, hy / norm
+
+
+def _unyaw(v: Tensor, c: Tensor, s: Tensor) -> Tensor:
+    """Rotate vectors ``(..., k, 3)`` about z by minus the yaw given as ``c, s (...)``."""
+    c, s = c[..., None], s[..., None]
+    x, y = v[..., 0], v[..., 1]
+    return torch.stack([c * x + s * y, c * y - s * x, v[..., 2]], dim=-1)
+
+
 def proprio_obs(body_pos: Tensor, body_quat: Tensor, body_linvel: Tensor, body_angvel: Tensor) -> Tensor:
-    """s_t ``(..., 358)`` from world body states ``(..., 24, 3|4)`` (pelvis = body 0)."""
+    """s_t ``(..., 358)`` from world body states ``(..., 24, 3|4)`` (pelvis = body 0).
+
+    Heading-frame rotations are computed as a yaw applied to the body matrices' first and third
+    columns (what the 6D encoding keeps), which is the same as ``quat_to_6d(heading_inv * q)``.
+    """
     root_pos = body_pos[..., 0, :]
-    hq = heading_quat_inv(body_quat[..., 0, :])  # (..., 4)
-    hq_b = hq.unsqueeze(-2).expand(body_quat.shape)
-    rel = quat_rotate(hq_b[..., 1:, :], body_pos[..., 1:, :] - root_pos.unsqueeze(-2))
-    rot = quat_to_6d(quat_mul(hq_b, body_quat))
-    vel = quat_rotate(hq_b, body_linvel)
-    ang = quat_rotate(hq_b, body_angvel)
+    c, s = _yaw_frame(body_quat[..., 0, :])
+    m = quat_to_matrix(body_quat)  # (..., 24, 3, 3): columns are the body axes
+    nb = body_pos.shape[-2]
+    vecs = torch.cat([body_pos[..., 1:, :] - root_pos.unsqueeze(-2), m[..., :, 0], m[..., :, 2],
+                      body_linvel, body_angvel], dim=-2)
+    local = _unyaw(vecs, c, s)
     lead = body_pos.shape[:-2]
+    rel = local[..., : nb - 1, :]
+    col0 = local[..., nb - 1: 2 * nb - 1, :]
+    col2 = local[..., 2 * nb - 1: 3 * nb - 1, :]
+    vel = local[..., 3 * nb - 1: 4 * nb - 1, :]
+    ang = local[..., 4 * nb - 1:, :]
+    rot = torch.cat([col0, col2], dim=-1)
     return torch.cat([root_pos[..., 2:3], rel.reshape(*lead, -1), rot.reshape(*lead, -1),
                       vel.reshape(*lead, -1), ang.reshape(*lead, -1)], dim=-1)
 
@@ -57,11 +84,10 @@ def proprio_obs(body_pos: Tensor, body_quat: Tensor, body_linvel: Tensor, body_a
 def task_obs(root_pos: Tensor, root_quat: Tensor, ball_pos: Tensor, ball_vel: Tensor,
              racket_pos: Tensor, self_target: Tensor, ball_target: Tensor) -> Tensor:
     """s_g ``(..., 15)``: [p_ball, v_ball, p_racket, p_self*, p_ball*] seen from the pelvis."""
-    hq = heading_quat_inv(root_quat)
-    pts = torch.stack([ball_pos, racket_pos, self_target, ball_target], dim=-2) - root_pos.unsqueeze(-2)
-    local = quat_rotate(hq.unsqueeze(-2).expand(*pts.shape[:-1], 4), pts)
-    v = quat_rotate(hq, ball_vel)
-    return torch.cat([local[..., 0, :], v, local[..., 1, :], local[..., 2, :], local[..., 3, :]], dim=-1)
+    c, s = _yaw_frame(root_quat)
+    pts = torch.stack([ball_pos - root_pos, ball_vel, racket_pos - root_pos, self_target - root_pos,
+                       ball_target - root_pos], dim=-2)
+    return _unyaw(pts, c, s).flatten(-2)
 
 
 def opponent_obs(root_pos: Tensor, root_quat: Tensor, opp_history: Tensor) -> Tensor:
@@ -69,11 +95,10 @@ def opponent_obs(root_pos: Tensor, root_quat: Tensor, opp_history: Tensor) -> Te
 
     Each entry is [opponent pelvis (3), opponent racket (3)] in world coordinates.
     """
-    hq = heading_quat_inv(root_quat)
+    c, s = _yaw_frame(root_quat)
     h = opp_history.shape[-2]
     pts = opp_history.reshape(*opp_history.shape[:-2], 2 * h, 3) - root_pos.unsqueeze(-2)
-    local = quat_rotate(hq.unsqueeze(-2).expand(*pts.shape[:-1], 4), pts)
-    return local.reshape(*opp_history.shape[:-2], 6 * h)
+    return _unyaw(pts, c, s).reshape(*opp_history.shape[:-2], 6 * h)
 
 
 class OpponentHistory:

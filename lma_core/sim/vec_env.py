@@ -38,7 +38,7 @@ from lma_core.sim.ball import (
 from lma_core.sim.constants import BODY_NAMES
 from lma_core.sim.events import MACHINE, REASONS, Rally
 from lma_core.sim.observations import OpponentHistory, opponent_obs, proprio_obs, task_obs
-from lma_core.sim.pd import action_to_target
+from lma_core.sim.pd import action_scale_vector
 from lma_core.sim.rewards import StyleReward, combine, match_reward, racket_normal_z, task_reward
 from lma_core.sim.sport import SportPreset, load_sport
 from lma_core.sim.terminations import advance_clocks, check_ball, check_falls, due_relaunch, outcome, player_fell
@@ -102,6 +102,8 @@ class SportVecEnv:
         self.home_quat = torch.tensor([[1.0, 0, 0, 0], [0, 0, 0, 1.0]][:p], device=dev)
         self.unstable_resets = 0
         self.action_dim = KINEMATIC_ACTION_DIM if self.kinematic else ix.actuators_per_player
+        self._action_scale = torch.as_tensor(action_scale_vector(self.preset.humanoid), device=dev)
+        """PD-target scale per hinge (pd.py's mapping, precomputed: ``target = scale * clip(a)``)."""
         self._all = torch.ones(n, dtype=torch.bool, device=dev)
         self._state: dict[str, Tensor] = {}
 
@@ -126,7 +128,8 @@ class SportVecEnv:
             self._write_rackets(actions)
             self.backend.step(None)
         else:
-            self.backend.step(action_to_target(actions.to(torch.float64), self.preset.humanoid))
+            a = actions.to(self._action_scale.dtype)
+            self.backend.step((a.clamp(-1.0, 1.0) if self.preset.humanoid.clip_actions else a) * self._action_scale)
         s = self._read(self.backend.state())
         rally = self.rally
         unstable = s["unstable"]
