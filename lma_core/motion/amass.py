@@ -8,9 +8,6 @@ z = 0. Read with ``allow_pickle=False``: an npz holding object arrays is refused
 
 from __future__ import annotations
 
-import struct
-import zipfile
-import zlib
 from pathlib import Path
 
 import numpy as np
@@ -32,8 +29,8 @@ def read_npz_dict(path: str | Path) -> dict[str, np.ndarray]:
         z = np.load(path, allow_pickle=False)
     except FileNotFoundError:
         raise InputFileError(path, "file not found") from None
-    except (OSError, ValueError, zipfile.BadZipFile, EOFError, zlib.error, struct.error) as e:
-        raise InputFileError(path, f"not a readable .npz (truncated or corrupt): {e}") from None
+    except Exception as e:  # noqa: BLE001 - a damaged archive raises anything from zipfile's parser
+        raise InputFileError(path, f"not a readable .npz (truncated or corrupt): {type(e).__name__}: {e}") from None
     if not isinstance(z, np.lib.npyio.NpzFile):
         raise InputFileError(path, "a single .npy array, not an .npz archive of named arrays")
     with z:
@@ -44,9 +41,8 @@ def read_npz_dict(path: str | Path) -> dict[str, np.ndarray]:
                 if "allow_pickle" in str(e):  # an object array: it would need pickle, so skip it
                     continue
                 raise InputFileError(path, f"array '{k}' is unreadable (truncated or corrupt): {e}") from None
-            except (OSError, zipfile.BadZipFile, EOFError, KeyError, RuntimeError, zlib.error, struct.error,
-                    UnicodeDecodeError, SyntaxError, TypeError, MemoryError) as e:  # what a damaged member can raise
-                raise InputFileError(path, f"array '{k}' is unreadable (truncated or corrupt): {e}") from None
+            except Exception as e:  # noqa: BLE001 - parsing a damaged member raises anything from zlib to tokenize
+                raise InputFileError(path, f"array '{k}' is unreadable (truncated or corrupt): {type(e).__name__}: {e}") from None
     return out
 
 
