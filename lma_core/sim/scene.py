@@ -20,6 +20,9 @@ import numpy as np
 from lma_core.errors import ConfigError
 from lma_core.sim.config import ContactConfig, PhysicsConfig, SceneConfig
 from lma_core.sim.constants import CONTACT_KINDS, NUM_ACTUATORS
+
+RACKET_HAND = "R_Hand"
+"""The body that holds the racket (the racket is its child body)."""
 from lma_core.sim.humanoid import Collision, HumanoidNames, add_humanoid, add_racket_geoms
 from lma_core.sim.sport import SportPreset
 
@@ -259,8 +262,12 @@ def build_scene(
             _pair(spec, "ball", g, sc.ball_floor)
         for h in names:
             _pair(spec, "ball", h.racket_geom, sc.ball_racket)
+            # Not the hand that holds the racket: the face overlaps the hand box, so a ball struck
+            # on the face centre would touch the hand first and count as a body fault
+            # (SMPLOlympics replaces the R_Hand geom by the paddle for the same reason).
             for g in h.geoms:
-                _pair(spec, "ball", g, sc.ball_body)
+                if g != f"{h.prefix}{RACKET_HAND}_geom":
+                    _pair(spec, "ball", g, sc.ball_body)
         for _, g, _, _ in kin:
             _pair(spec, "ball", g, sc.ball_racket)
 

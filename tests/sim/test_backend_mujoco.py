@@ -263,3 +263,20 @@ def test_ball_on_a_head_never_gains_speed(sport):
             fastest_up = max(fastest_up, float(be.state().ball_vel[0, 2]))
         assert touched and fastest_up < 0.5 * impact
     be.close()
+
+
+@pytest.mark.parametrize("sport", ["table_tennis", "tennis"])
+def test_ball_on_the_racket_face_centre_is_a_hit_not_a_fault(sport):
+    """The paddle face overlaps the hand box; the racket hand must not steal the hit as a body fault."""
+    sc = build_scene(load_sport(sport), num_players=1)
+    be = MujocoBackend(sc, 1, threads=1)
+    st = be.state()
+    face = st.racket_pos[0, 0].numpy()
+    d = be.datas[0]
+    normal = d.site_xmat[sc.index.players[0].racket_site].reshape(3, 3)[:, 2]
+    for side in (1.0, -1.0):  # either side of the face
+        flags, _, _ = _throw(be, face + side * 0.15 * normal, -side * 3.0 * normal, 3)
+        assert flags[:, contact_kind("racket_0")].any(), side
+        assert not flags[:, contact_kind("body_0")].any(), side
+        be.reset_worlds(torch.arange(1))
+    be.close()

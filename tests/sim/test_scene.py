@@ -60,9 +60,11 @@ def test_only_meaningful_pairs_collide():
     assert not any(_collides(m, a, b) for a, b in itertools.combinations(body, 2))
     assert all(_collides(m, g, floor) for g in body)
     assert not any(_collides(m, g, x) for g in body for x in (table, net, *rackets))
-    assert all(_collides(m, ball, x) for x in (*body, *rackets, floor, table, net))
+    hands = [_geom(m, f"p{p}_R_Hand_geom") for p in range(2)]
+    assert all(_collides(m, ball, x) for x in (*body, *rackets, floor, table, net) if x not in hands)
+    assert not any(_collides(m, ball, h) for h in hands)  # the racket hand: the face covers it
     assert not any(_collides(m, r, x) for r in rackets for x in (floor, table, net))
-    assert m.npair == 2 * 24 + 2 + 3
+    assert m.npair == 2 * 23 + 2 + 3
 
 
 def test_all_contacts_variant_for_benchmarks():
