@@ -12,7 +12,7 @@ Distances are in metres from the net (x = 0) and the centre line (y = 0); height
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Literal
 
 Range = tuple[float, float]
@@ -136,15 +136,3 @@ class RewardConfig:
     """Weight of r_g when a style reward (r_AMP) is plugged in (paper, tennis task stage: 0.5)."""
     style_weight: float = 0.0
     """Weight of the style reward when one is plugged in (paper, tennis task stage: 0.5)."""
-
-
-@dataclass(frozen=True, kw_only=True)
-class EnvSections:
-    """The three sections as one value (convenience for code that builds them without a preset)."""
-
-    episode: EpisodeConfig = field(default_factory=EpisodeConfig)
-    """Rules of a point and targets."""
-    launch: LaunchConfig = field(default_factory=LaunchConfig)
-    """Ball machine."""
-    reward: RewardConfig = field(default_factory=RewardConfig)
-    """Reward selection and weights."""

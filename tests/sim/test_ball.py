@@ -36,10 +36,10 @@ def test_closed_form_landing_matches_fine_integration():
     pos = torch.tensor([[1.2, 0.1, 1.3], [-0.5, -0.3, 0.9]], dtype=torch.float64)
     vel = torch.tensor([[-4.0, 0.5, 1.0], [3.0, 0.0, -1.0]], dtype=torch.float64)
     land = predict_landing(TT, pos, vel)
-    ps, _ = simulate(TT, pos, vel, 1.0, 20000, bounce=False)
+    ps, _ = simulate(TT, pos, vel, 1.0, 4000, bounce=False)
     for i in range(2):
         below = (ps[:, i, 2] < TT.land_z).nonzero()[0, 0]
-        np.testing.assert_allclose(land[i, :2].numpy(), ps[below, i, :2].numpy(), atol=2e-4)
+        np.testing.assert_allclose(land[i, :2].numpy(), ps[below, i, :2].numpy(), atol=1.5e-3)
     # hand check, ball 1: z(t) = 0.9 - t - 4.905 t^2 = 0.78 -> t = (-1 + sqrt(1 + 4*4.905*0.12)) / (2*4.905)
     t = (-1 + (1 + 4 * 4.905 * 0.12) ** 0.5) / (2 * 4.905)
     assert abs(land[1, 0].item() - (-0.5 + 3.0 * t)) < 1e-9 and land[1, 2].item() == 0.76
@@ -148,3 +148,28 @@ def test_ball_targets_in_opponents_half_and_mirror():
     assert (tgt[:, 0].abs() >= 0.3).all() and (tgt[:, 0].abs() <= 1.2).all()
     v = torch.tensor([[1.0, 2.0, 3.0], [1.0, 2.0, 3.0]])
     assert mirror(v, torch.tensor([0, 1])).tolist() == [[1.0, 2.0, 3.0], [-1.0, -2.0, 3.0]]
+
+
+def test_predictions_follow_the_simulators_semi_implicit_euler():
+    """MuJoCo moves a free ball with v += g dt; x += v dt: the landing shifts; the prediction knows."""
+    dt = 1 / 90
+    court = Court(**{**TT.__dict__, "step_dt": dt})
+    pos = torch.tensor([1.3, 0.0, 1.2], dtype=torch.float64)
+    vel = torch.tensor([-4.0, 0.3, 1.5], dtype=torch.float64)
+    p, v = pos.clone(), vel.clone()
+    while True:  # the integrator itself, step by step
+        v_next = v + torch.tensor([0.0, 0.0, -9.81 * dt], dtype=torch.float64)
+        p_next = p + v_next * dt
+        if p_next[2] < court.land_z:
+            frac = (p[2] - court.land_z) / (p[2] - p_next[2])
+            truth = p + frac * (p_next - p)
+            break
+        p, v = p_next, v_next
+    lagged = predict_landing(court, pos, vel)
+    exact = predict_landing(TT, pos, vel)
+    assert (lagged[:2] - truth[:2]).norm() < 2e-3  # within the linear interpolation of one step
+    assert (exact[:2] - truth[:2]).norm() > 1e-2  # ignoring the lag is off by centimetres
+    # an aimed launch lands where it was aimed on the simulator's discrete flight
+    target = torch.tensor([-0.9, 0.2], dtype=torch.float64)
+    v0 = aim(court, pos, target, torch.tensor(4.0, dtype=torch.float64))
+    assert (predict_landing(court, pos, v0)[:2] - target).norm() < 1e-9

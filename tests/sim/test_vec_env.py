@@ -169,3 +169,81 @@ def test_match_point_pays_the_winner():
     assert r[0, 1] - r[0, 0] == pytest.approx(200 + (info["reward_terms"]["task"][0, 1] - info["reward_terms"]["task"][0, 0]).item())
     assert not math.isnan(r.sum().item())
     env.close()
+
+
+def _throw(env: SportVecEnv, pos, vel, striker: int, target_side: int, actions=None, steps: int = 60):
+    """Put the ball in flight as if ``striker`` had just hit it; run until the point ends."""
+    env.reset()
+    st = env.backend.state()
+    qpos, qvel = st.qpos.clone(), st.qvel.clone()
+    qpos[:, env.index.ball_qpos] = torch.tensor([*pos, 1.0, 0, 0, 0], dtype=qpos.dtype)
+    qvel[:, env.index.ball_qvel] = torch.tensor([*vel, 0, 0, 0], dtype=qvel.dtype)
+    env.backend.write_state(torch.arange(env.num_worlds), qpos, qvel)
+    env.rally.striker[:] = striker
+    env.rally.target_side[:] = target_side
+    seen = {"net": False, "landed": torch.zeros(2, dtype=torch.bool), "body": False}
+    for _ in range(steps):
+        _, _, term, _, info = env.step(_parked(env) if actions is None else actions)
+        ev = info["events"]
+        seen["net"] |= bool(ev.net[0])
+        seen["landed"] |= ev.landed[0]
+        seen["body"] |= bool(ev.body[0].any())
+        if term[0]:
+            return info, seen
+    raise AssertionError("the point never ended")
+
+
+@pytest.mark.parametrize("case", ["net", "long", "missed", "wide"])
+def test_events_from_real_contacts(case):
+    """Constructed ball flights in the MuJoCo scenes give the right events and faults."""
+    sport = "tennis" if case == "wide" else "table_tennis"
+    env = SportVecEnv(sport, 1, 2, "rally", players="kinematic_racket", seed=0)
+    if case == "wide":  # a tennis ball lands beside the singles side line: the contact point is out
+        info, seen = _throw(env, (-5.0, 0.0, 1.5), (10.0, 6.0, 2.0), striker=0, target_side=1)
+        assert seen["landed"][1] and info["reason"][0] == REASON["out"] and info["winner"][0] == 1
+    elif case == "net":  # player 0's ball flies low into the net and drops back on its own half
+        info, seen = _throw(env, (-0.3, 0.0, 0.88), (3.0, 0.0, 0.5), striker=0, target_side=1)
+        assert seen["net"] and info["reason"][0] == REASON["own_side"] and info["winner"][0] == 1
+    elif case == "long":  # player 0's ball flies over the far end line without touching the table
+        info, seen = _throw(env, (-1.0, 0.0, 1.0), (6.0, 0.0, 2.0), striker=0, target_side=1)
+        # it drops below the table plane (out of play) before it reaches the floor: player 0's fault
+        assert not seen["landed"].any() and info["reason"][0] == REASON["out_of_play"] and info["winner"][0] == 1
+    else:  # a good ball lands in player 1's half; player 1 (parked) never touches it
+        info, seen = _throw(env, (-1.0, 0.0, 1.1), (3.5, 0.0, 0.8), striker=0, target_side=1)
+        assert seen["landed"][1] and info["n_o"][0, 0] == 1
+        assert info["reason"][0] == REASON["missed"] and info["winner"][0] == 0
+    env.close()
+
+
+def test_ball_on_a_body_is_a_fault():
+    env = SportVecEnv("table_tennis", 1, 1, "task", seed=0)
+    env.reset()
+    pelvis = env.backend.state().body_pos[0, 0, 0]
+    start = (float(pelvis[0]) + 0.6, float(pelvis[1]), float(pelvis[2]) + 0.25)
+    info, seen = _throw(env, start, (-4.0, 0.0, 0.5), striker=-1, target_side=0, actions=torch.zeros(1, 1, 69))
+    assert seen["body"] and info["reason"][0] == REASON["body"]
+    env.close()
+
+
+def test_style_reward_is_mixed_in():
+    calls = []
+
+    def style(*, state, obs):
+        calls.append(obs["s_t"].shape)
+        return torch.full((obs["s_t"].shape[0], obs["s_t"].shape[1]), 2.0)
+
+    env = SportVecEnv("tennis", 2, 1, "task", seed=0, style_reward=style)
+    env.reset()
+    _, r, _, _, info = env.step(torch.zeros(2, 1, 69))
+    # tennis preset: 0.5 r_g + 0.5 r_style
+    torch.testing.assert_close(r, 0.5 * info["reward_terms"]["task"] + 0.5 * 2.0)
+    assert calls == [(2, 1, 358)]
+    env.close()
+
+
+def test_bench_replays_the_same_physics():
+    from lma_core.sim.bench_env import env_rate
+
+    row = env_rate("table_tennis", 2, 2, 1, seconds=0.0, block=5)
+    assert row["replay_identical"] and row["steps"] == 10 and 0 < row["physics_share"] <= 1
+    assert row["env_world_steps_per_s"] > 0 and row["ceiling_world_steps_per_s"] > 0
