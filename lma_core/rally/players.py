@@ -79,12 +79,8 @@ class ScriptedRacketPlayer:
 
     def act(self, obs: dict[str, Tensor]) -> Tensor:
         """Racket pose and velocity ``(N, 13)`` toward the env's current p_ball* for this seat."""
-        from lma_core.sim.scripted import ball_spin
-
         env = self._env
-        st = env.backend.state()
-        spin = ball_spin(st, env.index.ball_qpos, env.index.ball_qvel)
-        return self._impl.act(st, env.ball_target[:, self.seat], spin).to(torch.float32)
+        return self._impl.act(env.backend.state(), env.ball_target[:, self.seat], env.index).to(torch.float32)
 
 
 def _load_scripted(checkpoint: Path | None, *, preset: Any, seat: int, device: str = "cpu") -> Player:
