@@ -105,6 +105,7 @@ class Rally:
         self.shot_time = torch.zeros(num_worlds, device=device)
         self.land_time = torch.zeros(num_worlds, device=device)
         self.episode_time = torch.zeros(num_worlds, device=device)
+        self.episode_steps = torch.zeros(num_worlds, dtype=torch.long, device=device)
         self.n_c, self.n_l, self.n_o = zp.clone(), zp.clone(), zp.clone()
         self.hits = z.clone()
         self.contact_prev = torch.zeros(num_worlds, len(CONTACT_KINDS), dtype=torch.bool, device=device)
@@ -123,6 +124,7 @@ class Rally:
             setattr(self, name, torch.where(wp, 0, getattr(self, name)))
         self.hits = torch.where(w, 0, self.hits)
         self.episode_time = torch.where(w, 0.0, self.episode_time)
+        self.episode_steps = torch.where(w, 0, self.episode_steps)
         self.contact_prev = self.contact_prev & ~wp
         self.new_ball(worlds, receiver)
 

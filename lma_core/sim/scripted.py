@@ -10,21 +10,33 @@ no humanoid). Every control step :meth:`ScriptedPlayer.act` reads the ball from 
    falling through ``hit_height`` above the surface, after its bounce. Replanned every step, so
    once the ball has bounced the prediction is exact (no drag in our physics).
 2. **Where the ball must go.** The outgoing velocity ``v_out`` from the hit point to the landing
-   target (the env's p_ball*) is the fastest of ``return_speeds`` (horizontal) whose arc clears
-   the net by ``net_margin`` and stays under ``max_apex``.
+   target (the env's p_ball*, kept ``aim_margin`` inside the lines) is one of ``return_speeds``
+   (horizontal): the one whose flight keeps the largest margin over the net, inside the lines
+   and under ``max_apex`` when the restitution is off by its measured scatter.
 3. **How to hit it.** For a contact with no slip the impulse is along the face normal, so the
    normal is ``n = (v_out - v_in) / |v_out - v_in|``; with the effective restitution e' of ball
    vs racket (recoil included, measured once by :func:`calibrate_racket`) the racket velocity is
    ``u = v_in + (v_out - v_in) / (1 + e')``, plus the tangential velocity of the ball's contact
-   point due to its spin, so that nothing slides and friction stays out of it. The face centre is placed where the
-   ball will touch it at the contact time, moving at u; it waits ``swing_time`` ahead of the hit
-   on that straight line, and otherwise returns to a ready position.
+   point due to its spin, so that nothing slides and friction stays out of it. The face centre
+   is placed where the ball will touch it at the contact time, moving at u; it waits
+   ``swing_time`` ahead of the hit on that straight line, is left to the physics for
+   ``follow_time`` after it, and otherwise glides to a ready position.
 
 Action layout (``SportVecEnv`` with kinematic players takes ``(N, P, 13)``): racket face-centre
 position (3), quaternion wxyz (4, local z = face normal), linear velocity (3), angular velocity (3,
 world frame). :meth:`ScriptedPlayer.to_qpos_qvel` converts to the free joint's qpos (7) / qvel (6).
 
-The rally generator uses these players as stand-ins for trained policies.
+Usage (the rally generator uses these players as stand-ins for trained policies)::
+
+    env = SportVecEnv(preset, n, 2, "rally", players="kinematic_racket")
+    players = [ScriptedPlayer(preset, 0), ScriptedPlayer(preset, 1)]
+    env.reset()
+    while ...:
+        actions = scripted_actions(players, env.backend.state(), env.ball_target, env.index)
+        obs, reward, terminated, truncated, info = env.step(actions.float())
+
+A ScriptedPlayer keeps a little per-world memory (has the ball bounced on my side, is a touch in
+progress): use one instance per env and do not share it across envs.
 """
 
 from __future__ import annotations
@@ -35,7 +47,7 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
-from lma_core.sim.backend import WorldState
+from lma_core.sim.backend import WorldState, contact_kind
 from lma_core.sim.ball import Court, aim, court_from_preset, landing_time, side_sign
 from lma_core.sim.config import ContactConfig
 from lma_core.sim.scene import SceneIndex
@@ -131,8 +143,6 @@ class ScriptedPlayer:
 
     def observe_contacts(self, state: WorldState) -> Tensor:
         """Update and return ``bounced`` from the step's contacts (surface in my half / any racket)."""
-        from lma_core.sim.backend import contact_kind
-
         n = state.ball_pos.shape[0]
         if self.bounced is None or self.bounced.shape[0] != n:
             self.bounced = torch.zeros(n, dtype=torch.bool)

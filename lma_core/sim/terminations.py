@@ -63,6 +63,7 @@ def due_relaunch(rally: Rally, ep: EpisodeConfig) -> None:
 def advance_clocks(rally: Rally, dt: float) -> None:
     """Move the episode, shot and landing clocks by one control step."""
     rally.episode_time = rally.episode_time + dt
+    rally.episode_steps = rally.episode_steps + 1
     rally.shot_time = rally.shot_time + dt
     rally.land_time = rally.land_time + dt
 
@@ -74,7 +75,9 @@ def outcome(rally: Rally, ep: EpisodeConfig) -> tuple[Tensor, Tensor, Tensor]:
     player not at fault when exactly one player is (two-player worlds), else -1.
     """
     terminated = rally.over & rally.fault.any(-1)
-    truncated = ~terminated & (rally.episode_time >= ep.max_episode_s - 1e-6)
+    # counted in whole control steps: a float clock drifts and would miss the limit by a step
+    max_steps = max(1, round(ep.max_episode_s / rally.court.control_dt))
+    truncated = ~terminated & (rally.episode_steps >= max_steps)
     if rally.p == 2:
         only = rally.fault.sum(-1) == 1
         winner = torch.where(terminated & only, torch.where(rally.fault[:, 0], 1, 0), -1)

@@ -16,6 +16,18 @@ the finished episode is in ``info["final_obs"]``. A world whose physics went uns
 counted in ``info["unstable_resets"]``, reported as truncated with reward 0 and flagged in
 ``info["unstable"]`` so learners can drop that transition.
 
+``info`` (tensors over the worlds): ``events`` (:class:`~lma_core.sim.events.StepEvents`: hits
+with time and place, returns, landings per side, net, out, second bounce, body touches),
+``reason`` (why a point ended, index into ``REASONS``), ``winner``, ``rally_hits``, ``n_c``,
+``n_l``, ``n_o``, ``reward_terms`` (r_g, its distances, r_match, r_style), ``relaunch``,
+``unstable``, ``unstable_resets`` (count so far), ``done`` and, when a world ended, ``final_obs``.
+
+Threads: MuJoCo steps the worlds on ``num_threads`` threads (default: torch's thread count).
+The episode logic works on tiny tensors; torch intra-op threads beside the MuJoCo pool only
+spin against it (on a 2-core machine, 64 two-player worlds: 18 ms of env overhead per step with
+one torch thread, 120 ms with two), so run the env with ``torch.set_num_threads(1)`` and pass
+``num_threads`` explicitly.
+
 Players may be humanoids (actions are the 69 PD-target actions in [-1, 1]) or scripted
 kinematic rackets (``players="kinematic_racket"``; actions ``(N,P,13)`` = racket position (3),
 quaternion wxyz (4), linear velocity (3), world angular velocity (3), written every step; see

@@ -84,7 +84,7 @@ def test_relaunch_after_delay_and_clocks():
 
 def test_truncation_at_time_limit():
     r = _rally(2)
-    r.episode_time[:] = torch.tensor([19.99, 20.0])
+    r.episode_steps[:] = torch.tensor([599, 600])  # 20 s at 30 Hz = 600 control steps
     term, trunc, winner = outcome(r, EP)
     assert term.tolist() == [False, False] and trunc.tolist() == [False, True] and winner.tolist() == [-1, -1]
     r.end_point(torch.tensor([False, True]), torch.tensor([0, 0]), "missed")
