@@ -11,6 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
+import numpy as np
 import torch
 
 from lma_core.sim.constants import CONTACT_KINDS
@@ -23,6 +24,24 @@ def contact_kind(name: str) -> int:
     """Index of a ball-contact category in ``WorldState.ball_contact`` (e.g. ``"net"`` -> 3)."""
     return CONTACT_KINDS.index(name)
 
+
+
+def ball_contact_codes(index: SceneIndex, ngeom: int, dtype=np.int16) -> np.ndarray:
+    """Geom-pair table ``(ngeom, ngeom)``: ``k + 1`` where a contact is ball kind ``CONTACT_KINDS[k]``, else 0.
+
+    One table for every backend, so that they classify contacts identically.
+    """
+    code = np.zeros((ngeom, ngeom), dtype)
+    if index.ball_geom < 0:
+        return code
+    kinds = {"surface": index.surface_geoms, "net": index.net_geoms, "floor": index.floor_geoms}
+    for p, pl in enumerate(index.players):
+        kinds[f"racket_{p}"] = np.array([pl.racket_geom])
+        kinds[f"body_{p}"] = pl.body_geoms
+    for name, geoms in kinds.items():
+        for g in geoms:
+            code[index.ball_geom, g] = code[g, index.ball_geom] = CONTACT_KINDS.index(name) + 1
+    return code
 
 @dataclass
 class WorldState:

@@ -30,7 +30,7 @@ import numpy as np
 import torch
 
 from lma_core.errors import SimulationError
-from lma_core.sim.backend import CONTACT_KINDS, WorldState
+from lma_core.sim.backend import CONTACT_KINDS, WorldState, ball_contact_codes
 from lma_core.sim.scene import Scene, SceneIndex
 
 _K = len(CONTACT_KINDS)
@@ -268,17 +268,7 @@ class MujocoBackend:
     # ---- contacts ----------------------------------------------------------------------------
     def _pair_codes(self) -> np.ndarray:
         """Geom-pair lookup for the rare exact scan: 1..K ball kind k-1 (body kinds exclude the racket)."""
-        ix, ng = self.index, self.model.ngeom
-        code = np.zeros((ng, ng), np.int16)
-        if ix.ball_geom >= 0:
-            kinds = {"surface": ix.surface_geoms, "net": ix.net_geoms, "floor": ix.floor_geoms}
-            for p, pl in enumerate(ix.players):
-                kinds[f"racket_{p}"] = np.array([pl.racket_geom])
-                kinds[f"body_{p}"] = pl.body_geoms
-            for name, geoms in kinds.items():
-                for g in geoms:
-                    code[ix.ball_geom, g] = code[g, ix.ball_geom] = CONTACT_KINDS.index(name) + 1
-        return code
+        return ball_contact_codes(self.index, self.model.ngeom)
 
     def _record(self, w: int, wv: _World, s: int) -> None:
         """After a physics step: note first ball contacts per kind and non-foot ground contacts.

@@ -35,7 +35,7 @@ import torch
 import warp as wp
 
 from lma_core.errors import SimulationError
-from lma_core.sim.backend import CONTACT_KINDS, WorldState
+from lma_core.sim.backend import CONTACT_KINDS, WorldState, ball_contact_codes
 from lma_core.sim.scene import Scene
 
 _K = len(CONTACT_KINDS)
@@ -252,15 +252,7 @@ class WarpBackend:
     def _setup_tables(self) -> None:
         """Pair codes (as MujocoBackend) and the static obstacles of the ball-piece rule."""
         ix, m = self.index, self.model
-        code = np.zeros((m.ngeom, m.ngeom), np.int32)
-        if ix.ball_geom >= 0:
-            kinds = {"surface": ix.surface_geoms, "net": ix.net_geoms, "floor": ix.floor_geoms}
-            for p, pl in enumerate(ix.players):
-                kinds[f"racket_{p}"] = np.array([pl.racket_geom])
-                kinds[f"body_{p}"] = pl.body_geoms
-            for name, geoms in kinds.items():
-                for g in geoms:
-                    code[ix.ball_geom, g] = code[g, ix.ball_geom] = CONTACT_KINDS.index(name) + 1
+        code = ball_contact_codes(ix, m.ngeom, np.int32)
         for p, pl in enumerate(ix.players):
             nonfoot = np.setdiff1d(pl.body_geoms, pl.foot_geoms)
             for g in ix.ground_geoms:
