@@ -283,7 +283,9 @@ def _gpu_check(tmp_path, *args):
 
 
 def test_gpu_check_respects_its_budget(tmp_path):
-    rc, doc, _ = _gpu_check(tmp_path, "--device", "cpu", "--worlds", "4", "--budget-s", "1")
+    lib = tmp_path / "lib.npz"  # only its existence is checked before the budget cuts the run
+    lib.write_bytes(b"")
+    rc, doc, _ = _gpu_check(tmp_path, "--device", "cpu", "--worlds", "4", "--budget-s", "1", "--motion-lib", str(lib))
     assert rc == 0 and doc["ok"] and doc["elapsed_s"] < 60
     assert doc["env"]["torch"] and doc["env"]["mujoco_warp"]
     assert all(r.get("skipped") == "budget" for r in doc["cpu_backend"] + doc["warp"] + doc["raw_mjwarp"])
