@@ -109,37 +109,47 @@ def info(
 @app.command()
 def preview(
     source: Path = typer.Argument(..., help="A motion library (.npz written by `lma motion import`) or one clip file."),
-    out: Path = typer.Option(..., "--out", help="Image to write (.png)."),
+    out: Path = typer.Option(..., "--out", help="Image strip (.png) or animated skinned USD player (.usd/.usda/.usdc)."),
     clip: Optional[str] = typer.Option(None, "--clip", help="Clip name (needed when the source holds several)."),
     panels: int = typer.Option(8, "--panels", min=1, max=40, help="Frames in the strip."),
     joint_map: Optional[str] = typer.Option(None, "--joint-map", help="Joint map for a BVH clip file."),
     units: Optional[str] = typer.Option(None, "--units", help="Units of a BVH clip file."),
 ) -> None:
-    """Draw a strip of stick-figure frames of one clip."""
+    """Draw a strip of stick-figure frames of one clip (.png), or write it as a skinned USD player (.usd)."""
     with user_errors():
         from lma_core.errors import ConfigError
-        from lma_core.motion.preview import render_strip
+        from lma_core.skeleton import fk
 
-        if out.suffix.lower() != ".png":
-            raise ConfigError("--out", "suffix", f"{out.suffix or 'no suffix'}: previews are PNG images (.usd previews are not implemented yet)")
-        pos, fps, name = _load_positions(source, clip, joint_map, units)
-        render_strip(pos, fps, out, title=name, panels=panels)
+        kind = out.suffix.lower()
+        if kind not in (".png", ".usd", ".usda", ".usdc"):
+            raise ConfigError("--out", "suffix", f"{out.suffix or 'no suffix'}: write a .png strip or a .usd/.usda/.usdc stage")
+        local_rot, root_pos, fps, name = _load_clip(source, clip, joint_map, units)
+        if kind == ".png":
+            from lma_core.motion.preview import render_strip
+
+            pos, _ = fk.forward_kinematics_np(local_rot, root_pos)
+            render_strip(pos, fps, out, title=name, panels=panels)
+        else:
+            from lma_core.export.usd_clip import write_clip_usd
+
+            write_clip_usd(local_rot, root_pos, fk.neutral_offsets_zup(), fps, out)
         typer.echo(f"wrote {out}")
 
 
-def _load_positions(source: Path, clip: Optional[str], joint_map, units):
+def _load_clip(source: Path, clip: Optional[str], joint_map, units):
+    """(local rotations (F,24,4), root positions (F,3), fps, name) of one clip of a library or a file."""
     from lma_core.errors import InputFileError, LmaError
     from lma_core.motion.amass import read_npz_dict
     from lma_core.motion.importer import import_file
     from lma_core.motion.library import FORMAT, MotionLibrary
-    from lma_core.skeleton import fk
 
     if source.suffix.lower() == ".npz" and str(read_npz_dict(source).get("format", "")) == FORMAT:
         lib = MotionLibrary.load(source)
         if clip is None and lib.num_clips > 1:
             raise LmaError(f"{source} holds {lib.num_clips} clips; pick one with --clip (e.g. {lib.names[0]})")
         i = lib.clip_index(clip) if clip is not None else 0
-        return lib.clip(i)["body_pos"], lib.fps, lib.names[i]
+        c = lib.clip(i)
+        return c["local_rot"], c["root_pos"], lib.fps, lib.names[i]
     clips = import_file(source, _options(joint_map, units, None, None))
     if clip is not None:
         match = [c for c in clips if c.name == clip or c.name.endswith("/" + clip)]
@@ -147,8 +157,7 @@ def _load_positions(source: Path, clip: Optional[str], joint_map, units):
             raise InputFileError(source, f"no clip {clip!r}; it holds {', '.join(c.name for c in clips[:10])}")
         clips = match
     c = clips[0]
-    pos, _ = fk.forward_kinematics_np(c.local_rot, c.root_pos)
-    return pos, c.fps, c.name
+    return c.local_rot, c.root_pos, c.fps, c.name
 
 
 @app.command("build-default")

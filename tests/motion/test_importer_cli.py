@@ -72,10 +72,14 @@ def test_cli_import_info_preview(folder: Path, imported, tmp_path: Path) -> None
     r = runner.invoke(app, ["motion", "preview", str(folder / "good.bvh"), "--joint-map", str(folder / "rig.toml"),
                             "--out", str(tmp_path / "direct.png")])
     assert r.exit_code == 0 and (tmp_path / "direct.png").stat().st_size > 1000
+    r = runner.invoke(app, ["motion", "preview", str(folder / "good.bvh"), "--joint-map", str(folder / "rig.toml"),
+                            "--out", str(tmp_path / "direct.usda")])
+    assert r.exit_code == 0, r.output
+    assert "SkelAnimation" in (tmp_path / "direct.usda").read_text()
 
 
 @pytest.mark.parametrize(("args", "message"), [
-    (["preview", "LIB", "--out", "x.usd"], "previews are PNG"),
+    (["preview", "LIB", "--clip", "good", "--out", "x.gif"], "write a .png strip or a .usd"),
     (["preview", "LIB", "--out", "x.png"], "pick one with --clip"),
     (["preview", "LIB", "--clip", "nope", "--out", "x.png"], "no clip named 'nope'"),
     (["info", "FOLDER/good.bvh"], "not a readable .npz"),
@@ -85,7 +89,7 @@ def test_cli_import_info_preview(folder: Path, imported, tmp_path: Path) -> None
 def test_cli_errors_are_one_line_exit_2(folder: Path, imported, tmp_path: Path, args, message) -> None:
     lib = imported[0]
     args = [a.replace("LIB", str(lib)).replace("FOLDER", str(folder)) for a in args]
-    args = [str(tmp_path / a) if a in ("x.usd", "x.png", "x.npz") else a for a in args]
+    args = [str(tmp_path / a) if a in ("x.gif", "x.png", "x.npz") else a for a in args]
     r = runner.invoke(app, ["motion", *args])
     assert r.exit_code == 2, r.output
     assert message in r.output and "Traceback" not in r.output
