@@ -67,8 +67,8 @@ class Court:
 def court_from_preset(preset: "SportPreset") -> Court:
     """The :class:`Court` of a sport preset (the one place that reads the preset's geometry).
 
-    Drag is taken from ``preset.scene.ball.drag`` when the ball config has such a field (the
-    scene decides whether the simulated ball feels air); otherwise the flight is drag-free.
+    Drag is ``preset.scene.ball.drag`` (0 unless the preset gives the ball a drag coefficient,
+    in which case the simulated ball feels the same air).
     """
     sc, ph = preset.scene, preset.physics
     return Court(
@@ -77,7 +77,7 @@ def court_from_preset(preset: "SportPreset") -> Court:
         surface_z=sc.surface_height,
         net_top=sc.surface_height + sc.net_height,
         ball_radius=sc.ball.radius,
-        drag=float(getattr(sc.ball, "drag", 0.0)),
+        drag=float(sc.ball.drag),
         control_dt=ph.control_dt,
         step_dt=ph.timestep,
     )

@@ -83,6 +83,23 @@ class BallConfig:
     """Mass (kg): table tennis 2.7 g, tennis 57 g."""
     start_pos: tuple[float, float, float] = (1.0, 0.0, 1.1)
     """Ball position in the initial keyframe (the env launches it from wherever it wants)."""
+    drag_coefficient: float = 0.0
+    """Quadratic air-drag coefficient C_d of the ball (real balls ~0.4-0.5). 0 = no air, as in
+    SMPLOlympics (its drag code is never called). When > 0 the physics applies MuJoCo's
+    ellipsoid fluid model to the ball (blunt drag only: no Magnus lift) and every prediction
+    (p_self*, landing) integrates the same drag, ``k = rho C_d pi r^2 / (2 m)``."""
+    air_density: float = 1.225
+    """Air density rho (kg/m^3) used when ``drag_coefficient > 0``."""
+
+    def __post_init__(self) -> None:
+        if self.drag_coefficient < 0 or self.air_density <= 0:
+            raise ValueError(f"ball drag_coefficient must be >= 0 and air_density > 0, "
+                             f"found {self.drag_coefficient} and {self.air_density}")
+
+    @property
+    def drag(self) -> float:
+        """k (1/m): the drag acceleration is ``-k |v| v``."""
+        return self.air_density * self.drag_coefficient * 3.141592653589793 * self.radius**2 / (2.0 * self.mass)
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -251,9 +251,19 @@ def build_scene(
     if with_ball:
         ball = spec.worldbody.add_body(name="ball", pos=list(sc.ball.start_pos))
         ball.add_freejoint(name="ball_root")
-        ball.add_geom(name="ball", type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[sc.ball.radius, 0, 0],
-                      mass=sc.ball.mass, typeinertia=mujoco.mjtGeomInertia.mjINERTIA_SHELL,
-                      contype=0, conaffinity=0, rgba=[1.0, 0.55, 0.1, 1])
+        bgeom = ball.add_geom(name="ball", type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[sc.ball.radius, 0, 0],
+                              mass=sc.ball.mass, typeinertia=mujoco.mjtGeomInertia.mjINERTIA_SHELL,
+                              contype=0, conaffinity=0, rgba=[1.0, 0.55, 0.1, 1])
+        if sc.ball.drag_coefficient > 0:
+            # Air only matters for the ball: MuJoCo's ellipsoid model on the ball with blunt drag
+            # alone (no slender drag, angular drag, Kutta or Magnus lift), so the flight obeys
+            # a = g - k |v| v exactly as ball.py predicts. Other bodies get the inertia-box model
+            # of the same air, which is negligible at human speeds.
+            # MuJoCo's blunt drag is C rho A |v| v (no 1/2, measured: the flight matches
+            # k = rho C_d A / 2m only with C = C_d / 2).
+            spec.option.density = sc.ball.air_density
+            bgeom.fluid_ellipsoid = 1.0
+            bgeom.fluid_coefs = [0.5 * sc.ball.drag_coefficient, 0.0, 0.0, 0.0, 0.0]
         for g in roles["surface"]:
             _pair(spec, "ball", g, sc.ball_surface)
         for g in roles["net"]:
