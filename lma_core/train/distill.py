@@ -23,7 +23,7 @@ from lma_core.skeleton.smpl import BODY_NAMES
 from lma_core.train import checkpoint as ck
 from lma_core.train import runner
 from lma_core.train.config import PriorConfig
-from lma_core.train.losses import action_mse, ar1_latent_loss, beta_schedule, gaussian_kl
+from lma_core.train.losses import action_loss, ar1_latent_loss, beta_schedule, gaussian_kl
 from lma_core.train.tracker import data_hashes, eval_sets, success_score, load_library, load_tracker, make_env, split_clips
 from lma_core.train.tracking_env import TrackingEnv, evaluate_tracking
 
@@ -136,7 +136,7 @@ class PriorTrainer:
                 idx = perm[c:c + cols]
                 s, ref = self._split(obs_b[:, idx])
                 out = self.vae(s, ref, sample=True)
-                l_act = action_mse(out["action"], act_b[:, idx])
+                l_act = action_loss(out["action"], act_b[:, idx])
                 l_ar = ar1_latent_loss(out["mu_e"], start_b[:, idx], d.ar_coef)
                 kl = gaussian_kl(out["mu_e"], out["logvar_e"], out["mu_p"], out["logvar_p"]).mean()
                 loss = l_act + d.alpha * l_ar + beta * kl

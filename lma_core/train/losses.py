@@ -2,8 +2,11 @@
 
 L = ||a_teacher - a||^2 + alpha * L_reg + beta * KL(pi_e || R), with PULSE's choices:
 L_reg = ||mu_t - 0.99 mu_{t-1}||^2 (AR(1) form) masked where t starts a new episode, and beta
-annealed linearly. Reductions: the action term is the mean over batch and action dimensions
-(PULSE's MSE); the latent terms sum over latent dimensions and average over samples.
+annealed linearly. Reductions follow the equation: every term is a squared L2 norm (or a KL)
+summed over its vector's dimensions, then averaged over samples. The action term must be summed
+over the 69 action dimensions too: averaging it over them (an MSE) shrank it 69-fold against the
+KL term, so with beta = 0.01 the encoder carried no information (KL ~ 4e-4 nats in the first
+CPU run) and the decoder learned the mean action of each state.
 """
 
 from __future__ import annotations
@@ -11,9 +14,9 @@ from __future__ import annotations
 import torch
 
 
-def action_mse(a_student: torch.Tensor, a_teacher: torch.Tensor) -> torch.Tensor:
-    """||a_teacher - a||^2, averaged over samples and action dimensions."""
-    return (a_student - a_teacher).square().mean()
+def action_loss(a_student: torch.Tensor, a_teacher: torch.Tensor) -> torch.Tensor:
+    """||a_teacher - a||_2^2: summed over action dimensions, averaged over samples."""
+    return (a_student - a_teacher).square().sum(-1).mean()
 
 
 def gaussian_kl(mu_q: torch.Tensor, logvar_q: torch.Tensor, mu_p: torch.Tensor, logvar_p: torch.Tensor) -> torch.Tensor:

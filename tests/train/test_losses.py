@@ -6,14 +6,15 @@ import math
 
 import torch
 
-from lma_core.train.losses import action_mse, ar1_latent_loss, beta_schedule, gaussian_kl
+from lma_core.train.losses import action_loss, ar1_latent_loss, beta_schedule, gaussian_kl
 
 
-def test_action_mse_hand():
-    # errors (1, -2) and (0, 3): squares 1, 4, 0, 9 -> mean 14 / 4 = 3.5
+def test_action_loss_hand():
+    # errors (1, -2) and (0, 3): squared norms 5 and 9 -> mean over samples 7 (Eq. 1's ||.||_2^2,
+    # not an MSE over dimensions, which would give 3.5)
     a = torch.tensor([[1.0, 0.0], [0.0, 3.0]])
     t = torch.tensor([[0.0, 2.0], [0.0, 0.0]])
-    assert float(action_mse(a, t)) == 3.5
+    assert float(action_loss(a, t)) == 7.0
 
 
 def test_gaussian_kl_hand():
@@ -55,3 +56,38 @@ def test_beta_schedule_linear():
     assert beta_schedule(0, *args) == 0.01
     assert math.isclose(beta_schedule(3_750_000_000, *args), 0.0055)
     assert beta_schedule(6_000_000_000, *args) == 0.001
+
+
+def _fit_vae(loss_fn, steps: int = 300) -> tuple[float, float]:
+    """Fit a tiny VAE to actions that depend on the reference only; (final action loss, KL)."""
+    from lma_core.models.vae import MotionVAE
+
+    g = torch.Generator().manual_seed(0)
+    s_dim, ref_dim, act_dim = 8, 6, 69
+    w = torch.randn(ref_dim, act_dim, generator=g) * 0.3
+    vae = MotionVAE(s_dim, ref_dim, act_dim, latent_dim=8, encoder_hidden=(64,), decoder_hidden=(64,),
+                    prior_hidden=(64,))
+    opt = torch.optim.Adam(vae.parameters(), lr=3e-3)
+    torch.manual_seed(0)
+    for _ in range(steps):
+        s, ref = torch.randn(256, s_dim, generator=g), torch.randn(256, ref_dim, generator=g)
+        out = vae(s, ref)
+        kl = gaussian_kl(out["mu_e"], out["logvar_e"], out["mu_p"], out["logvar_p"]).mean()
+        loss = loss_fn(out["action"], ref @ w) + 0.01 * kl
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    with torch.no_grad():
+        return float(loss_fn(out["action"], ref @ w)), float(kl)
+
+
+def test_action_loss_keeps_information_in_the_latent_at_beta_001():
+    # The teacher's action is a function of the reference alone, so the decoder can only predict it
+    # through z: with Eq. 1's summed norm the encoder must carry several nats, and the action error
+    # must fall well below the label variance (69 * 0.3^2 * 6 = 37 per sample).
+    err, kl = _fit_vae(action_loss)
+    assert kl > 2.0
+    assert err < 0.25 * 69 * 0.09 * 6
+    # The per-dimension mean (the old reduction) prices information 69x higher: far less KL.
+    _, kl_mean = _fit_vae(lambda a, t: (a - t).square().mean())
+    assert kl_mean < 0.5 * kl
