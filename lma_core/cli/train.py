@@ -4,7 +4,9 @@
 Every command takes a preset (``presets/train/*.toml``), ``--set key=value`` overrides, an
 output folder (default ``runs/<preset name>``) and ``--resume``; it writes the resolved config,
 ``metrics.csv``, checkpoints under ``ckpt/``, ``best.*`` / ``final.*``, ``curves.png`` and
-``summary.json``, and prints the summary as JSON at the end.
+``summary.json``, and prints the summary as JSON at the end. ``--backend mujoco|warp`` and
+``--device cpu|cuda|cuda:<i>`` pick the physics and where tensors live (``lma_core.train.placement``:
+stored in the run's config, reused by ``--resume``, a differing flag there switches the run).
 """
 
 from __future__ import annotations
@@ -21,23 +23,39 @@ from lma_core.cli.common import print_json, user_errors
 app = typer.Typer(help="Train the policies: tracker (teacher), prior (motion VAE).", no_args_is_help=True)
 
 _OVERRIDES = typer.Option(None, "--set", help="Override a preset value, e.g. --set ppo.lr=1e-4 (repeatable).")
+_BACKEND = typer.Option(None, "--backend", help="Physics: mujoco (MuJoCo C on CPU threads) or warp (MuJoCo Warp). "
+                                                "Default: the preset's run.backend (mujoco); with --resume, the run's.")
+_DEVICE = typer.Option(None, "--device", help="cpu, cuda or cuda:<i>: where the envs' tensors, networks and PPO "
+                                              "buffers live. Default: the preset's run.device (cpu); with --resume, the run's.")
 
 
-def _prepare(preset: str, cls, overrides: list[str] | None, out: Path | None, resume: bool):
+def _warn(msg: str) -> None:
+    typer.secho(f"warning: {msg}", fg=typer.colors.YELLOW, err=True)
+
+
+def _without_placement(cfg: dict) -> dict:
+    run = {k: v for k, v in cfg.get("run", {}).items() if k not in ("backend", "device")}
+    return {**cfg, "run": run}
+
+
+def _prepare(preset: str, cls, overrides: list[str] | None, out: Path | None, resume: bool,
+             backend: str | None = None, device: str | None = None):
+    """Resolved config (preset + --set + placement flags), run folder and preset hash; writes config.json."""
     from lma_core.config.loader import dump_resolved, load_preset, resolve_preset_path, to_dict
     from lma_core.train import checkpoint as ck
+    from lma_core.train.placement import apply_placement, saved_placement
 
     path = resolve_preset_path(preset if preset.endswith(".toml") or Path(preset).exists() else f"train/{preset}")
     cfg = load_preset(path, cls, overrides or [])
     out = out or Path("runs") / path.stem
     saved = out / "config.json"
-    if resume and saved.is_file() and json.loads(saved.read_text()) != to_dict(cfg):
-        typer.secho(f"warning: {saved} differs from the preset's resolved config; continuing with the preset",
-                    fg=typer.colors.YELLOW, err=True)
     if not resume and ck.latest_checkpoint(out) is not None:
         from lma_core.errors import ConfigError
 
         raise ConfigError(out, "--out", "already holds a run; pass --resume to continue it or choose another --out")
+    cfg = apply_placement(cfg, backend, device, overrides, saved_placement(out) if resume else None, warn=_warn)
+    if resume and saved.is_file() and _without_placement(json.loads(saved.read_text())) != _without_placement(to_dict(cfg)):
+        _warn(f"{saved} differs from the preset's resolved config; continuing with the preset")
     dump_resolved(cfg, saved)
     return cfg, out, ck.file_sha256(path)
 
@@ -48,15 +66,17 @@ def tracker(
     out: Optional[Path] = typer.Option(None, help="Run folder (default runs/<preset>)."),
     resume: bool = typer.Option(False, "--resume", help="Continue from the run folder's newest checkpoint."),
     overrides: Optional[list[str]] = _OVERRIDES,
+    backend: Optional[str] = _BACKEND,
+    device: Optional[str] = _DEVICE,
 ) -> None:
     """Train the PHC-style tracking controller (teacher) with PPO."""
     with user_errors():
         from lma_core.train.config import TrackerConfig
         from lma_core.train.tracker import train_tracker
 
-        cfg, out_dir, h = _prepare(preset, TrackerConfig, overrides, out, resume)
-        print(f"tracker run in {out_dir} (resume: lma train tracker --preset {preset} --out {out_dir} --resume)",
-              file=sys.stderr)
+        cfg, out_dir, h = _prepare(preset, TrackerConfig, overrides, out, resume, backend, device)
+        print(f"tracker run in {out_dir} on {cfg.run.backend}/{cfg.run.device} "
+              f"(resume: lma train tracker --preset {preset} --out {out_dir} --resume)", file=sys.stderr)
         print_json(train_tracker(cfg, out_dir, resume=resume, preset_hash=h))
 
 
@@ -67,14 +87,16 @@ def prior(
     out: Optional[Path] = typer.Option(None, help="Run folder (default runs/<preset>)."),
     resume: bool = typer.Option(False, "--resume", help="Continue from the run folder's newest checkpoint."),
     overrides: Optional[list[str]] = _OVERRIDES,
+    backend: Optional[str] = _BACKEND,
+    device: Optional[str] = _DEVICE,
 ) -> None:
     """Distil the motion prior (encoder, decoder, learned prior) from a tracker (DAgger)."""
     with user_errors():
         from lma_core.train.config import PriorConfig
         from lma_core.train.distill import train_prior
 
-        cfg, out_dir, h = _prepare(preset, PriorConfig, overrides, out, resume)
-        print(f"prior run in {out_dir} (resume: lma train prior --tracker {tracker_ckpt} --preset {preset} "
+        cfg, out_dir, h = _prepare(preset, PriorConfig, overrides, out, resume, backend, device)
+        print(f"prior run in {out_dir} on {cfg.run.backend}/{cfg.run.device} (resume: lma train prior --tracker {tracker_ckpt} --preset {preset} "
               f"--out {out_dir} --resume)", file=sys.stderr)
         print_json(train_prior(cfg, tracker_ckpt, out_dir, resume=resume, preset_hash=h))
 
@@ -89,15 +111,18 @@ def task(
     out: Optional[Path] = typer.Option(None, help="Run folder (default runs/<preset>)."),
     resume: bool = typer.Option(False, "--resume", help="Continue from the run folder's newest checkpoint."),
     overrides: Optional[list[str]] = _OVERRIDES,
+    backend: Optional[str] = _BACKEND,
+    device: Optional[str] = _DEVICE,
 ) -> None:
     """Train the task policy pi_h (stage 2) with the motion prior frozen."""
     with user_errors():
         from lma_core.train.task import TaskConfig, prepare_prior, resolve_task_preset, train_task
 
         name = resolve_task_preset(sport, preset)
-        cfg, out_dir, h = _prepare(name, TaskConfig, overrides, out, resume)
+        cfg, out_dir, h = _prepare(name, TaskConfig, overrides, out, resume, backend, device)
         prior_path = prepare_prior(cfg, sport, prior_ckpt, random_prior, out_dir)
-        print(f"task run in {out_dir} on prior {prior_path} (resume: add --resume to the same command)", file=sys.stderr)
+        print(f"task run in {out_dir} on prior {prior_path}, {cfg.run.backend}/{cfg.run.device} "
+              "(resume: add --resume to the same command)", file=sys.stderr)
         print_json(train_task(cfg, out_dir, resume=resume, preset_hash=h, prior_path=prior_path))
 
 
@@ -111,12 +136,16 @@ def task_eval(
     seed: int = typer.Option(0, help="Seed of the ball machine."),
     out: Optional[Path] = typer.Option(None, help="Output folder (default <checkpoint folder>/eval)."),
     threads: int = typer.Option(2, help="Physics threads."),
+    backend: str = typer.Option("mujoco", "--backend", help="Physics: mujoco or warp."),
+    device: str = typer.Option("cpu", "--device", help="cpu, cuda or cuda:<i> (env tensors and the policy)."),
 ) -> None:
     """Evaluate a task policy: hit, return and fall rates, landing error, J; per fixed target; PNGs."""
     with user_errors():
+        from lma_core.train.placement import check_placement
         from lma_core.train.task_eval import evaluate_checkpoint
 
-        print_json(evaluate_checkpoint(checkpoint, episodes, envs, max_s, seed, corners, out, threads))
+        check_placement(backend, device)
+        print_json(evaluate_checkpoint(checkpoint, episodes, envs, max_s, seed, corners, out, threads, backend, device))
 
 
 @app.command()
@@ -124,15 +153,19 @@ def speed(
     preset: str = typer.Option("tracker_cpu", help="Tracker preset to measure."),
     seconds: float = typer.Option(30.0, help="Total measuring time."),
     overrides: Optional[list[str]] = _OVERRIDES,
+    backend: Optional[str] = _BACKEND,
+    device: Optional[str] = _DEVICE,
 ) -> None:
     """Steps/s of the bare physics, the imitation env and the full PPO loop (JSON)."""
     with user_errors():
         from lma_core.config.loader import load_preset, resolve_preset_path
         from lma_core.train.config import TrackerConfig
+        from lma_core.train.placement import apply_placement
         from lma_core.train.tracker import measure_speed
 
         path = resolve_preset_path(preset if preset.endswith(".toml") or Path(preset).exists() else f"train/{preset}")
-        print_json(measure_speed(load_preset(path, TrackerConfig, overrides or []), seconds))
+        cfg = apply_placement(load_preset(path, TrackerConfig, overrides or []), backend, device, overrides)
+        print_json(measure_speed(cfg, seconds))
 
 
 @app.command()
@@ -162,17 +195,20 @@ def task_speed(
     random_prior: Optional[str] = typer.Option(None, "--random-prior", help="Measure with a random prior of this prior preset's shape."),
     seconds: float = typer.Option(30.0, help="Total measuring time."),
     overrides: Optional[list[str]] = _OVERRIDES,
+    backend: Optional[str] = _BACKEND,
+    device: Optional[str] = _DEVICE,
 ) -> None:
     """Steps/s of the sport env (ceiling), the env behind the frozen prior, and the task training loop (JSON)."""
     with user_errors():
         import tempfile
 
         from lma_core.config.loader import load_preset, resolve_preset_path
+        from lma_core.train.placement import apply_placement
         from lma_core.train.task import TaskConfig, measure_task_speed, prepare_prior, resolve_task_preset
 
         name = resolve_task_preset(sport, preset)
         path = resolve_preset_path(name if name.endswith(".toml") or Path(name).exists() else f"train/{name}")
-        cfg = load_preset(path, TaskConfig, overrides or [])
+        cfg = apply_placement(load_preset(path, TaskConfig, overrides or []), backend, device, overrides)
         with tempfile.TemporaryDirectory() as tmp:
             prior_path = prepare_prior(cfg, sport, prior_ckpt, random_prior, tmp)
             print_json(measure_task_speed(cfg, prior_path, seconds))

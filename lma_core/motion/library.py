@@ -239,7 +239,7 @@ class MotionLibrary:
         return self._torch[key]
 
     def sample(self, clip_ids: Tensor, times: Tensor, *, device: torch.device | str | None = None,
-               dtype: torch.dtype = torch.float32) -> dict[str, Tensor]:
+               dtype: torch.dtype = torch.float32, check_ids: bool = True) -> dict[str, Tensor]:
         """Reference state of clips ``clip_ids (B,)`` at ``times (B,)`` seconds, interpolated between frames.
 
         Times are clamped to each clip's span. Quaternions are slerped, angles interpolated along
@@ -247,11 +247,15 @@ class MotionLibrary:
         ``qpos (B, 76)`` and ``qvel (B, 75)`` in MuJoCo's free-joint convention (root linear
         velocity in the world frame, root angular velocity in the pelvis frame) for
         reference-state initialisation.
+
+        Runs on ``device`` (default: that of ``clip_ids``) against a copy of the library made
+        there once. ``check_ids=False`` skips the range check of the ids, which reads two numbers
+        back to the host: for callers on a GPU that validated their ids once (the tracking env).
         """
         device = device if device is not None else clip_ids.device
         t = self._on(device, dtype)
         ids = clip_ids.to(device=device, dtype=torch.long)
-        if ids.numel() and (int(ids.min()) < 0 or int(ids.max()) >= self.num_clips):
+        if check_ids and ids.numel() and (int(ids.min()) < 0 or int(ids.max()) >= self.num_clips):
             raise LmaError(f"clip ids must be in [0, {self.num_clips}), got {int(ids.min())}..{int(ids.max())}")
         frames = t["clip_frames"][ids]
         x = (times.to(device=device, dtype=torch.float64) * self.fps).clamp(min=0.0)

@@ -179,17 +179,30 @@ class AMPStyle:
         self.gen = torch.Generator().manual_seed(seed)
         self.replay = torch.zeros(0, self.obs_dim)
         self._replay_pos = 0
-        self._pending: list[Tensor] = []
+        self._pending: list[tuple[Tensor, Tensor | None]] = []
         self.updates = 0
+
+    @property
+    def device(self) -> torch.device:
+        """Where D, the real bank and the replay live."""
+        return self.real.device
+
+    def to(self, device: str | torch.device) -> "AMPStyle":
+        """Move D (its optimiser follows its parameters), the real bank and the replay to ``device``.
+        The sampling generator stays on the CPU (its state is checkpointed); indices are copied over."""
+        self.disc.to(device)
+        self.real, self.replay = self.real.to(device), self.replay.to(device)
+        return self
 
     @torch.no_grad()
     def reward(self, amp_obs: Tensor) -> Tensor:
         """r_AMP of raw transitions ``[N, obs_dim]`` with the current D."""
         return amp_reward(self.disc(amp_obs.float()))
 
-    def record(self, amp_obs: Tensor) -> None:
-        """Keep simulated transitions for the next ``update``."""
-        self._pending.append(amp_obs.detach().float().reshape(-1, self.obs_dim))
+    def record(self, amp_obs: Tensor, keep: Tensor | None = None) -> None:
+        """Keep simulated transitions for the next ``update`` (only rows where ``keep`` is true;
+        the mask is applied then, so a rollout on a GPU does not sync per step)."""
+        self._pending.append((amp_obs.detach().float().reshape(-1, self.obs_dim), keep))
 
     def _push_replay(self, x: Tensor) -> None:
         cap = self.cfg.replay_size
@@ -202,7 +215,7 @@ class AMPStyle:
             x = x[free:]
         k = x.shape[0]
         if k:
-            self.replay[(self._replay_pos + torch.arange(k)) % cap] = x
+            self.replay[(self._replay_pos + torch.arange(k, device=x.device)) % cap] = x
             self._replay_pos = (self._replay_pos + k) % cap
 
     def update(self) -> dict[str, float]:
@@ -210,33 +223,35 @@ class AMPStyle:
         if not self._pending:
             return {}
         cfg = self.cfg
-        fake_all = torch.cat(self._pending)
+        fake_all = torch.cat([x if keep is None else x[keep] for x, keep in self._pending]).to(self.device)
         self._pending = []
+        if fake_all.shape[0] == 0:
+            return {}
         self.disc.norm.update(fake_all)
         mb = min(cfg.minibatch_size, fake_all.shape[0])
-        sums: dict[str, float] = {}
+        sums: dict[str, Tensor] = {}
         n = 0
         self.disc.train()
         for _ in range(cfg.epochs):
-            perm = torch.randperm(fake_all.shape[0], generator=self.gen)
+            perm = torch.randperm(fake_all.shape[0], generator=self.gen).to(self.device)
             for start in range(0, fake_all.shape[0] - mb + 1, mb):
                 fake = fake_all[perm[start:start + mb]]
                 if self.replay.shape[0] >= mb // 2 > 0:
                     k = mb // 2
-                    old = self.replay[torch.randint(self.replay.shape[0], (k,), generator=self.gen)]
+                    old = self.replay[torch.randint(self.replay.shape[0], (k,), generator=self.gen).to(self.device)]
                     fake = torch.cat([fake[: mb - k], old])
-                real = self.real[torch.randint(self.real.shape[0], (mb,), generator=self.gen)]
+                real = self.real[torch.randint(self.real.shape[0], (mb,), generator=self.gen).to(self.device)]
                 terms = discriminator_loss(self.disc, real, fake, cfg)
                 self.opt.zero_grad(set_to_none=True)
                 terms["total"].backward()
                 torch.nn.utils.clip_grad_norm_(self.disc.parameters(), cfg.max_grad_norm)
                 self.opt.step()
                 for k_, v in terms.items():
-                    sums[k_] = sums.get(k_, 0.0) + float(v.detach())
+                    sums[k_] = sums.get(k_, 0.0) + v.detach()
                 n += 1
         self._push_replay(fake_all)
         self.updates += 1
-        out = {f"losses/amp_{k}": v / max(n, 1) for k, v in sums.items()}
+        out = {f"losses/amp_{k}": float(v) / max(n, 1) for k, v in sums.items()}
         with torch.no_grad():
             out["charts/amp_reward_real"] = float(self.reward(self.real[:mb]).mean())
         return out

@@ -99,6 +99,11 @@ class RunConfig:
     """torch intra-op threads (the physics uses its own thread pool)."""
     tensorboard: bool = False
     """Also write TensorBoard events when the tensorboard package is installed."""
+    backend: Literal["mujoco", "warp"] = "mujoco"
+    """Physics of every environment of the run (``--backend``): MuJoCo C on CPU threads, or MuJoCo Warp."""
+    device: str = "cpu"
+    """Torch device of the envs' tensors, networks and PPO buffers (``--device``): cpu, cuda or cuda:<i>
+    (``cuda`` is ``cuda:$LOCAL_RANK`` under torchrun). MuJoCo C on a GPU device mirrors its state there."""
 
 
 @dataclass(frozen=True, kw_only=True)

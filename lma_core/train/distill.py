@@ -5,6 +5,9 @@ Per iteration: roll out ``horizon`` steps in N worlds with a = pi_l(s_t, z), z ~
 record s_t, ref features, the teacher's action and the episode-start flags; then ``epochs``
 passes of Eq. 1 over minibatches of whole env columns (so the AR(1) latent term sees consecutive
 steps): ||a_teacher - a||^2 + alpha ||mu_t - 0.99 mu_{t-1}||^2 + beta KL(pi_e || R).
+
+Teacher, student, optimiser, rollout buffers and envs live on ``cfg.run.device`` (physics from
+``cfg.run.backend``); losses are summed on the device and read back once per iteration.
 """
 
 from __future__ import annotations
@@ -18,12 +21,12 @@ from lma_core.config.loader import to_dict
 from lma_core.errors import InputFileError
 from lma_core.models.vae import MotionVAE
 from lma_core.sim.observations import PROPRIO_DIM, proprio_obs
-from lma_core.sim.pd import action_to_target
 from lma_core.skeleton.smpl import BODY_NAMES
 from lma_core.train import checkpoint as ck
 from lma_core.train import runner
 from lma_core.train.config import PriorConfig
 from lma_core.train.losses import action_loss, ar1_latent_loss, beta_schedule, gaussian_kl
+from lma_core.train.placement import run_device
 from lma_core.train.tracker import data_hashes, eval_sets, success_score, load_library, load_tracker, make_env, split_clips
 from lma_core.train.tracking_env import TrackingEnv, evaluate_tracking
 
@@ -35,21 +38,22 @@ def prior_fall_rate(env: TrackingEnv, vae: MotionVAE, seconds: float, fall_heigh
     Returns the fraction of worlds whose pelvis dropped below ``fall_height`` (or went unstable)
     within ``seconds``, and the mean time until that happened (``seconds`` for those standing).
     """
-    N = env.num_envs
-    ids = torch.arange(N)
+    N, dev = env.num_envs, env.device
+    ids = torch.arange(N, device=dev)
     env.backend.reset_worlds(ids)
-    fell = torch.zeros(N, dtype=torch.bool)
-    t_fall = torch.full((N,), float(seconds))
+    fell = torch.zeros(N, dtype=torch.bool, device=dev)
+    t_fall = torch.full((N,), float(seconds), device=dev)
     steps = max(1, round(seconds / env.dt))
     for k in range(steps):
         st = env.backend.state()
         s = proprio_obs(st.body_pos[:, 0].float(), st.body_quat[:, 0].float(), st.body_linvel[:, 0].float(),
                         st.body_angvel[:, 0].float())
         a = vae.act_from_prior(s.nan_to_num(0.0), sample=True)
-        env.backend.step(action_to_target(a.clamp(-1, 1).to(torch.float64)).unsqueeze(1))
+        env.backend.step((a.clamp(-1, 1).to(torch.float64) * env.scale).unsqueeze(1))
         st = env.backend.state()
-        now = (st.body_pos[:, 0, 0, 2] < fall_height) | st.unstable.bool() | ~torch.isfinite(st.body_pos[:, 0, 0, 2])
-        t_fall = torch.where(now & ~fell, torch.tensor((k + 1) * env.dt), t_fall)
+        z = st.body_pos[:, 0, 0, 2].to(dev)
+        now = (z < fall_height) | st.unstable.to(dev).bool() | ~torch.isfinite(z)
+        t_fall = torch.where(now & ~fell, (k + 1) * env.dt, t_fall)
         fell |= now
     return {"fall_rate": float(fell.float().mean()), "time_to_fall_s": float(t_fall.mean())}
 
@@ -61,10 +65,12 @@ class PriorTrainer:
 
     def __init__(self, cfg: PriorConfig, tracker_path: str | Path, preset_hash: str = "", library=None, holdout=None):
         self.cfg, self.preset_hash = cfg, preset_hash
+        self.device = run_device(cfg.run)
         torch.manual_seed(cfg.run.seed)
         torch.set_num_threads(cfg.run.torch_threads)
         self.teacher, self.teacher_meta = load_tracker(tracker_path)
         self.teacher.requires_grad_(False)
+        self.teacher.to(self.device)
         self.tracker_path = str(tracker_path)
         tf = self.teacher_meta["arch"].get("future_frames", 1)
         if tf != cfg.env.future_frames:
@@ -77,13 +83,13 @@ class PriorTrainer:
         self.train_ids, self.holdout_ids = split_clips(self.library, cfg.env.holdout_clips)
         if self.holdout is not None:
             self.holdout_ids = torch.arange(self.holdout.num_clips)
-        self.env = make_env(cfg.env, cfg.env.num_envs, self.library, cfg.run.seed, clip_ids=self.train_ids)
+        self.env = self.make_env(cfg.env.num_envs, self.library, cfg.run.seed, clip_ids=self.train_ids)
         if self.env.obs_dim != self.teacher_meta["arch"]["obs_dim"]:
             raise InputFileError(tracker_path, "tracker observation size differs from this environment's")
         v = cfg.vae
         self.vae = MotionVAE(PROPRIO_DIM, self.env.obs_dim - PROPRIO_DIM, self.env.act_dim, v.latent_dim,
                              v.encoder_hidden, v.decoder_hidden, v.prior_hidden, v.activation, v.residual_encoder,
-                             obs_clip=self.teacher.obs_norm.clip)
+                             obs_clip=self.teacher.obs_norm.clip).to(self.device)
         with torch.no_grad():  # the student sees inputs normalised exactly as the teacher did
             for name in ("mean", "var"):
                 full = getattr(self.teacher.obs_norm, name)
@@ -94,10 +100,14 @@ class PriorTrainer:
         self.opt = torch.optim.Adam(self.vae.parameters(), lr=cfg.distill.lr)
         self.env_steps = self.updates = 0
         self.obs = self.env.reset()
-        self.start = torch.ones(self.env.num_envs, dtype=torch.bool)
+        self.start = torch.ones(self.env.num_envs, dtype=torch.bool, device=self.device)
         self._eval_envs: dict[str, TrackingEnv] = {}
         self._teacher_eval: dict[str, float] | None = None
         self.hashes = data_hashes(cfg.env) if library is None else {"motion_lib": "in-memory"}
+
+    def make_env(self, num_envs: int, library, seed: int, **kw) -> TrackingEnv:
+        """A TrackingEnv on this run's backend and device."""
+        return make_env(self.cfg.env, num_envs, library, seed, backend=self.cfg.run.backend, device=self.device, **kw)
 
     def _split(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         return obs[..., :PROPRIO_DIM], obs[..., PROPRIO_DIM:]
@@ -105,13 +115,13 @@ class PriorTrainer:
     def iteration(self) -> dict[str, float]:
         """Collect one horizon (student drives, teacher labels), then fit Eq. 1."""
         d, env = self.cfg.distill, self.env
-        T, N = d.horizon, env.num_envs
-        obs_b = torch.zeros(T, N, env.obs_dim)
-        act_b = torch.zeros(T, N, env.act_dim)
-        start_b = torch.zeros(T, N, dtype=torch.bool)
+        T, N, dev = d.horizon, env.num_envs, self.device
+        obs_b = torch.zeros(T, N, env.obs_dim, device=dev)
+        act_b = torch.zeros(T, N, env.act_dim, device=dev)
+        start_b = torch.zeros(T, N, dtype=torch.bool, device=dev)
         student_drives = bool(torch.rand(()) < d.student_drives_prob)
         env.reset_counters()
-        rew = 0.0
+        rew = torch.zeros((), device=dev)
         with torch.no_grad():
             for t in range(T):
                 obs_b[t], start_b[t] = self.obs, self.start
@@ -124,14 +134,14 @@ class PriorTrainer:
                     a = a_teacher
                 self.obs, r, term, trunc, _ = env.step(a)
                 self.start = term | trunc
-                rew += float(r.mean())
+                rew += r.mean()
         self.env_steps += T * N
-        sums = {"losses/action": 0.0, "losses/latent_ar": 0.0, "losses/kl": 0.0, "losses/total": 0.0}
+        sums = {k: torch.zeros((), device=dev) for k in ("losses/action", "losses/latent_ar", "losses/kl", "losses/total")}
         n = 0
         beta = beta_schedule(self.env_steps, d.beta_start, d.beta_end, d.anneal_start_samples, d.anneal_end_samples)
         cols = max(1, min(N, d.minibatch_size // T))
         for _ in range(d.epochs):
-            perm = torch.randperm(N)
+            perm = torch.randperm(N, device=dev)
             for c in range(0, N - cols + 1, cols):
                 idx = perm[c:c + cols]
                 s, ref = self._split(obs_b[:, idx])
@@ -145,17 +155,17 @@ class PriorTrainer:
                 torch.nn.utils.clip_grad_norm_(self.vae.parameters(), d.max_grad_norm)
                 self.opt.step()
                 for k, v in (("losses/action", l_act), ("losses/latent_ar", l_ar), ("losses/kl", kl), ("losses/total", loss)):
-                    sums[k] += float(v.detach())
+                    sums[k] += v.detach()
                 n += 1
         self.updates += 1
-        out_m = {k: v / max(n, 1) for k, v in sums.items()}
-        out_m.update({"charts/beta": beta, "charts/reward": rew / T, "charts/student_drives": float(student_drives)})
+        out_m = {k: float(v) / max(n, 1) for k, v in sums.items()}
+        out_m.update({"charts/beta": beta, "charts/reward": float(rew) / T, "charts/student_drives": float(student_drives)})
         out_m.update({f"charts/{k}": v for k, v in env.counters().items()})
         return out_m
 
     def _eval_env(self, name: str, library, n: int) -> TrackingEnv:
         if name not in self._eval_envs:
-            self._eval_envs[name] = make_env(self.cfg.env, n, library, self.cfg.run.seed + 1, random_start=False)
+            self._eval_envs[name] = self.make_env(n, library, self.cfg.run.seed + 1, random_start=False)
         return self._eval_envs[name]
 
     def eval_sets(self) -> list[tuple[str, Any, torch.Tensor]]:
@@ -216,7 +226,7 @@ class PriorTrainer:
             self.env.gen.set_state(tensors["rng.env"])
         self.env_steps, self.updates = int(meta["env_steps"]), int(meta["updates"])
         self.obs = self.env.reset()
-        self.start = torch.ones(self.env.num_envs, dtype=torch.bool)
+        self.start = torch.ones(self.env.num_envs, dtype=torch.bool, device=self.device)
 
 
 def train_prior(cfg: PriorConfig, tracker_path: str | Path, out_dir: str | Path, resume: bool = False,

@@ -10,8 +10,8 @@ learned) log-std. Policies are plain torch modules passed in: an *actor* ``obs -
 The environment is any batched torch env (``VecEnv``): ``reset() -> obs [N, D]`` and
 ``step(action [N, A]) -> (obs, reward [N], terminated [N], truncated [N], info)`` with automatic
 reset; ``info["final_obs"]`` (if given) holds the pre-reset observation of finished envs, used to
-bootstrap time-limit truncations; ``info["log"]`` (if given) is a dict of scalars to average into
-the update's metrics. ``GymVecEnv`` adapts a Gymnasium vector env.
+bootstrap time-limit truncations; ``info["log"]`` (if given) is a dict of scalars (numbers or 0-d
+tensors, read back once per rollout) to average into the update's metrics. ``GymVecEnv`` adapts a Gymnasium vector env.
 """
 
 from __future__ import annotations
@@ -158,14 +158,15 @@ class PPO:
                 finished_len.append(self._ep_len[done].clone())
                 self._ep_return[done] = 0.0
                 self._ep_len[done] = 0.0
-            for k, v in info.get("log", {}).items():
-                logs.setdefault(k, []).append(float(v))
+            for k, v in info.get("log", {}).items():  # tensors stay on the device until the rollout ends
+                logs.setdefault(k, []).append(v.detach().float().reshape(()) if isinstance(v, torch.Tensor)
+                                              else torch.tensor(float(v)))
         obs = obs.to(dev)
         last_value = self.value(self.normalize(obs))
         if self.cfg.norm_obs:
             self.obs_norm.update(torch.stack(raw_obs))
         self.env_steps += T * N
-        stats = {f"charts/{k}": float(np.mean(v)) for k, v in logs.items()}
+        stats = {f"charts/{k}": float(torch.stack([x.to(dev) for x in v]).mean()) for k, v in logs.items()}
         stats["charts/reward"] = float(buf_rew.mean())
         if finished_ret:
             stats["charts/episode_return"] = float(torch.cat(finished_ret).mean())

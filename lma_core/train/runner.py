@@ -5,6 +5,8 @@ A trainer is any object with the methods of ``Trainer``. The runner is SIGKILL-s
 only state that matters is in the newest complete checkpoint (see ``checkpoint``): a killed run
 restarted with ``resume=True`` reloads it, drops the CSV rows logged after it and continues.
 SIGTERM / SIGINT stop the loop at the next update boundary and write a checkpoint first.
+Checkpoints list the run's ``placements``: from which env step it used which physics backend and
+device (``lma_core.train.placement``).
 """
 
 from __future__ import annotations
@@ -19,9 +21,11 @@ from typing import Any, Protocol
 import torch
 
 from lma_core.errors import InputFileError
+from lma_core.sim.backend_factory import resolve_device
 from lma_core.train import checkpoint as ck
 from lma_core.train.config import RunConfig
 from lma_core.train.logging import MetricsLog, plot_curves, truncate_after
+from lma_core.train.placement import placement_history
 
 
 class Trainer(Protocol):
@@ -64,6 +68,8 @@ def run(trainer: Trainer, cfg: RunConfig, out_dir: str | Path, resume: bool = Fa
     out.mkdir(parents=True, exist_ok=True)
     wall_offset = 0.0
     best = -float("inf")
+    here = (cfg.backend, resolve_device(cfg.device))
+    placements = placement_history(None, None, 0, *here)
     if resume:
         last = ck.latest_checkpoint(out)
         if last is None:
@@ -73,6 +79,7 @@ def run(trainer: Trainer, cfg: RunConfig, out_dir: str | Path, resume: bool = Fa
         ck.load_rng_tensors(tensors)
         wall_offset = float(meta.get("wall_s", 0.0))
         best = float(meta.get("best", -float("inf")))
+        placements = placement_history(meta.get("placements"), meta.get("config"), trainer.env_steps, *here)
         dropped = truncate_after(out / "metrics.csv", trainer.env_steps)
         print(f"resumed from {last} at {trainer.env_steps:,} env steps (dropped {dropped} log rows)", file=sys.stderr)
     log = MetricsLog(out / "metrics.csv", tensorboard=cfg.tensorboard)
@@ -91,13 +98,13 @@ def run(trainer: Trainer, cfg: RunConfig, out_dir: str | Path, resume: bool = Fa
 
     def save(best_now: float) -> Path:
         meta = {**trainer.meta(), "kind": trainer.kind, "env_steps": trainer.env_steps, "updates": trainer.updates,
-                "wall_s": wall(), "best": best_now}
+                "wall_s": wall(), "best": best_now, "placements": placements}
         return ck.save_periodic(out, trainer.env_steps, {**trainer.state_tensors(), **ck.rng_tensors()}, meta,
                                 keep=cfg.keep_checkpoints)
 
     def export(name: str, metrics: dict[str, float]) -> Path:
         meta = {**trainer.meta(), "kind": trainer.kind, "env_steps": trainer.env_steps, "updates": trainer.updates,
-                "wall_s": wall(), "metrics": metrics}
+                "wall_s": wall(), "metrics": metrics, "placements": placements}
         return ck.save_checkpoint(out / name, trainer.weights(), meta)
 
     try:
@@ -139,6 +146,6 @@ def run(trainer: Trainer, cfg: RunConfig, out_dir: str | Path, resume: bool = Fa
     summary = {"kind": trainer.kind, "env_steps": trainer.env_steps, "updates": trainer.updates, "wall_s": wall(),
                "stopped_early": stop["flag"], "final_checkpoint": str(final),
                "best_checkpoint": str(out / "best.json") if (out / "best.json").is_file() else None,
-               "curves": str(png) if png else None, "last_metrics": m, "final_eval": final_eval}
+               "curves": str(png) if png else None, "placements": placements, "last_metrics": m, "final_eval": final_eval}
     (out / "summary.json").write_text(json.dumps(summary, indent=2, default=float) + "\n", encoding="utf-8")
     return summary

@@ -12,7 +12,9 @@ Per control step, for N task-mode worlds of ``lma_core.sim.vec_env.SportVecEnv``
 ``LatentTaskEnv`` hides the frozen prior inside the environment, so the project's one PPO sees an
 ordinary VecEnv whose action is a_h: nothing of the prior is in PPO's optimiser, and the prior
 only ever runs under ``no_grad``. ``TaskTrainer`` is what the shared runner drives (progress, CSV
-metrics, atomic checkpoints, resume, evaluation, curves).
+metrics, atomic checkpoints, resume, evaluation, curves). The sport env's physics and every tensor
+(env, prior, pi_h, critic, PPO buffers, discriminator, ball statistics) follow ``cfg.run.backend`` /
+``cfg.run.device``.
 """
 
 from __future__ import annotations
@@ -34,6 +36,7 @@ from lma_core.train import checkpoint as ck
 from lma_core.train import runner
 from lma_core.train.amp import AMPConfig, AMPStyle, amp_observation, sample_clip_transitions, select_clips
 from lma_core.train.config import PPOConfig, RunConfig, VAEConfig
+from lma_core.train.placement import run_device
 from lma_core.train.ppo import PPO
 from lma_core.train.task_eval import TaskStats, corner_targets, evaluate
 
@@ -152,11 +155,10 @@ class AMPRewardHook:
             raise RuntimeError("AMPRewardHook.begin() must be called before each env step")
         amp_obs = amp_observation(self._prev.to(s_next), s_next)
         ok = torch.isfinite(amp_obs).all(-1) & ~state.unstable.to(amp_obs.device).bool()
-        r = torch.zeros(s_next.shape[0], device=s_next.device)
-        if bool(ok.any()):
-            r[ok] = self.style.reward(amp_obs[ok]).to(r)
-            self.style.record(amp_obs[ok])
-        self.last_mean = float(r.mean())
+        # branch-free (no host sync per step): every row is scored, the bad ones get 0 and are not learned from
+        r = torch.where(ok, self.style.reward(amp_obs.nan_to_num(0.0, 0.0, 0.0)).to(s_next.dtype), 0.0)
+        self.style.record(amp_obs, ok)
+        self.last_mean = r.mean()
         return r.unsqueeze(-1)
 
 
@@ -169,11 +171,12 @@ class LatentTaskEnv:
         if env.action_dim != prior.act_dim:
             raise ConfigError("LatentTaskEnv", "prior", f"prior outputs {prior.act_dim} actions, the env takes {env.action_dim}")
         self.env, self.prior, self.hook = env, prior, hook
+        self.device = env.device
         self.num_envs = env.num_worlds
         self.obs_dim = PROPRIO_DIM + TASK_DIM
         self.act_dim = prior.latent_dim
         self.dt = env.dt
-        self.stats = TaskStats(self.num_envs)
+        self.stats = TaskStats(self.num_envs, device=self.device)
         self._s: Tensor | None = None
 
     @staticmethod
@@ -199,7 +202,7 @@ class LatentTaskEnv:
         r = r[:, 0].float()
         self.stats.update(info, r, target, term, trunc)
         self._s = obs["s_t"][:, 0]
-        log = {"reward_task": float(info["reward_terms"]["task"][:, 0].mean())}
+        log = {"reward_task": info["reward_terms"]["task"][:, 0].mean()}
         if self.hook is not None:
             log["reward_amp"] = self.hook.last_mean
         out = {"log": log}
@@ -218,12 +221,13 @@ def load_task_sport(cfg: TaskEnvConfig):
     return preset
 
 
-def make_sport_env(cfg: TaskEnvConfig, num_worlds: int, seed: int, style_reward: Any = None):
-    """A task-mode SportVecEnv for the configured sport (MuJoCo backend)."""
+def make_sport_env(cfg: TaskEnvConfig, num_worlds: int, seed: int, style_reward: Any = None,
+                   backend: str = "mujoco", device: str | torch.device = "cpu"):
+    """A task-mode SportVecEnv for the configured sport on ``backend`` (mujoco | warp) and ``device``."""
     from lma_core.sim.vec_env import SportVecEnv
 
-    return SportVecEnv(load_task_sport(cfg), num_worlds, 1, mode="task", seed=seed, style_reward=style_reward,
-                       num_threads=cfg.physics_threads)
+    return SportVecEnv(load_task_sport(cfg), num_worlds, 1, mode="task", backend=backend, seed=seed,
+                       device=device, style_reward=style_reward, num_threads=cfg.physics_threads)
 
 
 # --- the trainer ------------------------------------------------------------------------------
@@ -235,9 +239,11 @@ class TaskTrainer:
 
     def __init__(self, cfg: TaskConfig, prior_path: str | Path | None = None, preset_hash: str = ""):
         self.cfg, self.preset_hash = cfg, preset_hash
+        self.device = run_device(cfg.run)
         torch.manual_seed(cfg.run.seed)
         torch.set_num_threads(cfg.run.torch_threads)
         self.prior, self.prior_meta = load_frozen_prior(prior_path or cfg.prior)
+        self.prior.to(self.device)
         self.style: AMPStyle | None = None
         hook = None
         if cfg.amp.enabled:
@@ -245,15 +251,19 @@ class TaskTrainer:
             if sport.reward.style_weight <= 0:
                 raise ConfigError(cfg.env.sport_preset or cfg.env.sport, "reward.style_weight",
                                   "AMP is on (amp.enabled) but the sport preset gives the style reward weight 0")
-            self.style = build_amp(cfg.amp, sport.physics.control_dt, cfg.run.seed)
+            self.style = build_amp(cfg.amp, sport.physics.control_dt, cfg.run.seed).to(self.device)
             hook = AMPRewardHook(self.style)
-        env = make_sport_env(cfg.env, cfg.env.num_envs, cfg.run.seed, style_reward=hook)
+        env = self.make_env(cfg.env.num_envs, cfg.run.seed, style_reward=hook)
         self.env = LatentTaskEnv(env, self.prior, hook)
         actor = TaskActor(self.env.obs_dim, self.env.act_dim, cfg.net.actor_hidden, cfg.net.activation)
         critic = Critic(self.env.obs_dim, cfg.net.critic_hidden, cfg.net.activation)
-        self.ppo = PPO(cfg.ppo, actor, critic, self.env.obs_dim, self.env.act_dim)
+        self.ppo = PPO(cfg.ppo, actor, critic, self.env.obs_dim, self.env.act_dim, device=self.device)
         self.obs = self.env.reset()
         self._eval_env = None
+
+    def make_env(self, num_worlds: int, seed: int, style_reward: Any = None):
+        """A task-mode sport env on this run's backend and device."""
+        return make_sport_env(self.cfg.env, num_worlds, seed, style_reward, self.cfg.run.backend, self.device)
 
     @property
     def env_steps(self) -> int:
@@ -280,7 +290,7 @@ class TaskTrainer:
     def evaluate(self) -> dict[str, float]:
         """Deterministic episodes in a separate env (random targets; corners if configured)."""
         if self._eval_env is None:
-            self._eval_env = make_sport_env(self.cfg.env, self.cfg.env.eval_envs, self.cfg.run.seed + 1)
+            self._eval_env = self.make_env(self.cfg.env.eval_envs, self.cfg.run.seed + 1)
         env = self._eval_env
         targets = corner_targets(env.ep.target_x, env.ep.target_y) if self.cfg.env.eval_fixed_targets else None
         pol = self.policy()
@@ -344,7 +354,13 @@ class TaskTrainer:
         if self.style is not None:
             self.style.load_state_tensors(tensors)
         if "rng.env" in tensors:
-            self.env.env.gen.set_state(tensors["rng.env"])
+            try:
+                self.env.env.gen.set_state(tensors["rng.env"])
+            except RuntimeError:  # saved on another device type (the env's generator lives on its device)
+                import sys
+
+                print(f"warning: {src} holds the env's RNG state of another device; the balls of this run "
+                      "are drawn from the seed again", file=sys.stderr)
         self.ppo.env_steps, self.ppo.updates = int(meta["env_steps"]), int(meta["updates"])
         self.obs = self.env.reset()
 
@@ -441,7 +457,8 @@ def measure_task_speed(cfg: TaskConfig, prior_path: str | Path, seconds: float =
                 n += fn()
             return n / (time.perf_counter() - t0)
 
-        zero_a, zero_h = torch.zeros(N, 1, lat.env.action_dim), torch.zeros(N, lat.act_dim)
+        zero_a = torch.zeros(N, 1, lat.env.action_dim, device=lat.device)
+        zero_h = torch.zeros(N, lat.act_dim, device=lat.device)
         if lat.hook is not None:
             lat.hook.begin(lat._s)
         env_sps = rate(lambda: (lat.env.step(zero_a), N)[1])
@@ -457,7 +474,8 @@ def measure_task_speed(cfg: TaskConfig, prior_path: str | Path, seconds: float =
         loop_sps = rate(full)
     finally:
         lat.env.close()
-    return {"sport": cfg.env.sport, "num_envs": N, "physics_threads": cfg.env.physics_threads,
+    return {"sport": cfg.env.sport, "num_envs": N, "backend": cfg.run.backend, "device": str(lat.device),
+            "physics_threads": cfg.env.physics_threads,
             "torch_threads": cfg.run.torch_threads, "amp": cfg.amp.enabled, "actor_hidden": list(cfg.net.actor_hidden),
             "prior_decoder_hidden": trainer.prior.vae_arch["decoder_hidden"], "env_sps": env_sps,
             "env_with_prior_sps": latent_sps, "train_loop_sps": loop_sps, "loop_fraction_of_env": loop_sps / env_sps}

@@ -32,70 +32,79 @@ Policy = Callable[[Tensor, Tensor], Tensor]
 
 
 class TaskStats:
-    """Running counts of resolved balls and ended episodes of player 0 in N task-mode worlds."""
+    """Running counts of resolved balls and ended episodes of player 0 in N task-mode worlds.
 
-    def __init__(self, num_worlds: int, keep_landings: bool = False):
+    Everything (per-world progress and the totals) is a tensor on ``device``, the env's, so a
+    training step reads nothing back to the host; ``summary`` does once per rollout.
+    """
+
+    _TOTALS = ("balls", "hits", "returns", "landed_any", "episodes", "falls", "steps", "len_sum",
+               "err_ret_sum", "err_any_sum", "j_task", "j_total")
+
+    def __init__(self, num_worlds: int, keep_landings: bool = False, device: str | torch.device = "cpu"):
         self.n = int(num_worlds)
+        self.device = dev = torch.device(device)
         self.keep_landings = keep_landings
         self.landings: list[Tensor] = []
-        z = lambda dt=torch.bool: torch.zeros(self.n, dtype=dt)  # noqa: E731
+        z = lambda dt=torch.bool: torch.zeros(self.n, dtype=dt, device=dev)  # noqa: E731
         self.hit, self.returned, self.landed = z(), z(), z()
         self.err_ret, self.err_any = z(torch.float64), z(torch.float64)
-        self.land_xy = torch.zeros(self.n, 2, dtype=torch.float64)
+        self.land_xy = torch.zeros(self.n, 2, dtype=torch.float64, device=dev)
         self.ep_task, self.ep_total, self.ep_len = z(torch.float64), z(torch.float64), z(torch.long)
         self.clear()
 
     def clear(self) -> None:
         """Zero the totals (per-world progress of live balls and episodes is kept)."""
-        self.balls = self.hits = self.returns = self.landed_any = 0
-        self.err_ret_sum = self.err_any_sum = 0.0
-        self.episodes = self.falls = self.steps = 0
-        self.j_task = self.j_total = 0.0
-        self.len_sum = 0
+        self._tot = {k: torch.zeros((), dtype=torch.float64, device=self.device) for k in self._TOTALS}
         self.landings = []
+
+    balls = property(lambda self: int(self._tot["balls"]), doc="Balls resolved since ``clear``.")
+    hits = property(lambda self: int(self._tot["hits"]), doc="Of those, balls the racket touched.")
+    returns = property(lambda self: int(self._tot["returns"]), doc="Of those, balls returned legally.")
+    episodes = property(lambda self: int(self._tot["episodes"]), doc="Episodes ended (stable worlds).")
+    falls = property(lambda self: int(self._tot["falls"]), doc="Of those, episodes ended by a fall.")
+    steps = property(lambda self: int(self._tot["steps"]), doc="World-steps folded in since ``clear``.")
 
     def update(self, info: dict, reward: Tensor, target: Tensor, terminated: Tensor, truncated: Tensor) -> None:
         """Fold one env step in. ``reward [N]`` what the learner got, ``target [N, 3]`` p_ball* before the step."""
+        dev, f8 = self.device, torch.float64
         ev = info["events"]
-        unstable = info["unstable"].cpu().bool()
-        relaunch = info["relaunch"].cpu().bool()
-        term, trunc = terminated.cpu().bool(), truncated.cpu().bool()
-        self.hit |= ev.hit[:, 0].cpu().bool()
-        land_pos = ev.land_pos[:, :2].cpu().to(torch.float64)
-        err = (land_pos - target[:, :2].cpu().to(torch.float64)).norm(dim=-1)
-        first_land = ev.landed.any(-1).cpu().bool() & self.hit & ~self.landed
+        unstable = info["unstable"].to(dev).bool()
+        relaunch = info["relaunch"].to(dev).bool()
+        term, trunc = terminated.to(dev).bool(), truncated.to(dev).bool()
+        self.hit |= ev.hit[:, 0].to(dev).bool()
+        land_pos = ev.land_pos[:, :2].to(dev, f8)
+        err = (land_pos - target[:, :2].to(dev, f8)).norm(dim=-1)
+        first_land = ev.landed.any(-1).to(dev).bool() & self.hit & ~self.landed
         self.err_any = torch.where(first_land, err, self.err_any)
         self.land_xy = torch.where(first_land.unsqueeze(-1), land_pos, self.land_xy)
         self.landed |= first_land
-        new_ret = ev.returned[:, 0].cpu().bool() & ~self.returned
+        new_ret = ev.returned[:, 0].to(dev).bool() & ~self.returned
         self.err_ret = torch.where(new_ret, err, self.err_ret)
         self.returned |= new_ret
-        r_task = info["reward_terms"]["task"][:, 0].cpu().to(torch.float64)
+        r_task = info["reward_terms"]["task"][:, 0].to(dev, f8)
         self.ep_task += r_task
-        self.ep_total += reward.cpu().to(torch.float64)
+        self.ep_total += reward.to(dev, f8)
         self.ep_len += 1
-        self.steps += self.n
+        t = self._tot
+        t["steps"] += self.n
 
         stable = ~unstable
         counted = (term & stable) | (relaunch & self.hit) | (trunc & stable & self.hit)
-        self.balls += int(counted.sum())
-        self.hits += int((counted & self.hit).sum())
         ret = counted & self.returned
-        self.returns += int(ret.sum())
-        self.err_ret_sum += float(self.err_ret[ret].sum())
         land = counted & self.landed
-        self.landed_any += int(land.sum())
-        self.err_any_sum += float(self.err_any[land].sum())
-        if self.keep_landings and bool(ret.any()):
-            self.landings.append(self.land_xy[ret].clone())
-
         done = term | trunc
         ended = done & stable
-        self.episodes += int(ended.sum())
-        self.falls += int((ended & (info["reason"].cpu() == REASON["fall"])).sum())
-        self.j_task += float(self.ep_task[ended].sum())
-        self.j_total += float(self.ep_total[ended].sum())
-        self.len_sum += int(self.ep_len[ended].sum())
+        for k, v in (("balls", counted), ("hits", counted & self.hit), ("returns", ret), ("landed_any", land),
+                     ("episodes", ended), ("falls", ended & (info["reason"].to(dev) == REASON["fall"]))):
+            t[k] += v.sum()
+        t["err_ret_sum"] += torch.where(ret, self.err_ret, 0.0).sum()
+        t["err_any_sum"] += torch.where(land, self.err_any, 0.0).sum()
+        t["j_task"] += torch.where(ended, self.ep_task, 0.0).sum()
+        t["j_total"] += torch.where(ended, self.ep_total, 0.0).sum()
+        t["len_sum"] += torch.where(ended, self.ep_len, 0).sum()
+        if self.keep_landings and bool(ret.any()):
+            self.landings.append(self.land_xy[ret].clone())
 
         new_ball = done | relaunch
         for name in ("hit", "returned", "landed"):
@@ -106,22 +115,23 @@ class TaskStats:
 
     def summary(self, dt: float) -> dict[str, float]:
         """Rates and means of what was counted since ``clear`` (absent where nothing was counted)."""
+        v = {k: float(x) for k, x in zip(self._TOTALS, torch.stack(list(self._tot.values())).tolist())}
         out: dict[str, float] = {}
-        if self.balls:
-            out.update(balls=float(self.balls), hit_rate=self.hits / self.balls, return_rate=self.returns / self.balls)
-        if self.returns:
-            out["landing_error"] = self.err_ret_sum / self.returns
-        if self.landed_any:
-            out["landing_error_any"] = self.err_any_sum / self.landed_any
-        if self.episodes:
-            e = self.episodes
-            out.update(episodes=float(e), fall_rate=self.falls / e, J=self.j_task / e, J_total=self.j_total / e,
-                       episode_length_s=self.len_sum * dt / e, balls_per_episode=self.balls / e)
+        if v["balls"]:
+            out.update(balls=v["balls"], hit_rate=v["hits"] / v["balls"], return_rate=v["returns"] / v["balls"])
+        if v["returns"]:
+            out["landing_error"] = v["err_ret_sum"] / v["returns"]
+        if v["landed_any"]:
+            out["landing_error_any"] = v["err_any_sum"] / v["landed_any"]
+        if v["episodes"]:
+            e = v["episodes"]
+            out.update(episodes=e, fall_rate=v["falls"] / e, J=v["j_task"] / e, J_total=v["j_total"] / e,
+                       episode_length_s=v["len_sum"] * dt / e, balls_per_episode=v["balls"] / e)
         return out
 
     def landing_points(self) -> Tensor:
-        """Landing (x, y) of every returned ball seen (needs ``keep_landings``)."""
-        return torch.cat(self.landings) if self.landings else torch.zeros(0, 2, dtype=torch.float64)
+        """Landing (x, y) of every returned ball seen (needs ``keep_landings``), on the CPU."""
+        return torch.cat(self.landings).cpu() if self.landings else torch.zeros(0, 2, dtype=torch.float64)
 
 
 def corner_targets(target_x: tuple[float, float], target_y: tuple[float, float]) -> dict[str, tuple[float, float]]:
@@ -139,11 +149,11 @@ def run_episodes(env, policy: Policy, episodes: int, max_steps: int, seed: int =
     drains); otherwise targets are random as in training.
     """
     obs = env.reset(seed=seed)
-    n = env.num_worlds
-    ids = torch.arange(n)
-    stats = TaskStats(n, keep_landings=keep_landings)
+    n, dev = env.num_worlds, env.device
+    ids = torch.arange(n, device=dev)
+    stats = TaskStats(n, keep_landings=keep_landings, device=dev)
     if target_xy is not None:
-        xy = torch.tensor(target_xy, dtype=torch.float32)
+        xy = torch.tensor(target_xy, dtype=torch.float32, device=dev)
         env.set_ball_target(ids, 0, xy)
         _top_up(env, xy)
     for _ in range(max_steps):
@@ -213,8 +223,11 @@ def nan_to_none(d: dict[str, float]) -> dict[str, float | None]:
 
 
 def evaluate_checkpoint(path: str | Path, episodes: int = 64, envs: int = 16, max_s: float = 120.0, seed: int = 0,
-                        fixed_targets: bool = True, out_dir: str | Path | None = None, threads: int = 2) -> dict:
+                        fixed_targets: bool = True, out_dir: str | Path | None = None, threads: int = 2,
+                        backend: str = "mujoco", device: str = "cpu") -> dict:
     """Evaluate a task-policy checkpoint in the sport world it was trained in; writes eval.json and PNGs.
+
+    The sport env runs on ``backend`` (mujoco | warp) with its tensors and the policy on ``device``.
 
     Random targets as in training, then (``fixed_targets``) p_ball* fixed at each corner of the
     target box; a PNG of where the returns landed per target, and the run's learning curves when
@@ -229,16 +242,21 @@ def evaluate_checkpoint(path: str | Path, episodes: int = 64, envs: int = 16, ma
     from lma_core.train.logging import plot_curves
     from lma_core.train.task import CURVE_KEYS, PROGRESS_KEYS, load_task_policy
 
+    from lma_core.train.placement import check_placement
+
+    device = check_placement(backend, device)
     policy, meta = load_task_policy(path)
+    policy.to(device)
     preset = from_dict(SportPreset, meta["sport_preset"], source=f"{path} (sport_preset)")
-    env = SportVecEnv(preset, envs, 1, mode="task", seed=seed, num_threads=threads)
+    env = SportVecEnv(preset, envs, 1, mode="task", backend=backend, seed=seed, device=device, num_threads=threads)
     max_steps = max(1, round(max_s / env.dt))
     ckpt = Path(path)
     out = Path(out_dir) if out_dir is not None else ckpt.parent / "eval"
     out.mkdir(parents=True, exist_ok=True)
     try:
         res = run_episodes(env, policy, episodes, max_steps, seed).summary(env.dt)
-        doc: dict = {"checkpoint": str(ckpt), "sport": preset.sport, "env_steps": meta.get("env_steps"),
+        doc: dict = {"checkpoint": str(ckpt), "sport": preset.sport, "backend": backend, "device": device,
+                     "env_steps": meta.get("env_steps"),
                      "prior_random_weights": meta.get("prior", {}).get("random_weights"), "episodes_asked": episodes,
                      "worlds": envs, "random_targets": res, "fixed_targets": {}}
         if fixed_targets:

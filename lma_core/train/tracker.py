@@ -2,7 +2,8 @@
 
 ``train_tracker(cfg, out_dir)`` builds the flat-ground scene and the motion library, wraps them
 in ``TrackingEnv``, and lets the shared runner drive ``TrackerTrainer`` (progress, CSV logs,
-checkpoints, resume, evaluation on training and held-out clips, curves).
+checkpoints, resume, evaluation on training and held-out clips, curves). The envs' physics and
+every tensor (env, policy, normalisers, PPO buffers) follow ``cfg.run.backend`` / ``cfg.run.device``.
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ from lma_core.skeleton.smpl import BODY_NAMES
 from lma_core.train import checkpoint as ck
 from lma_core.train import runner
 from lma_core.train.config import TrackerConfig, TrackingEnvConfig
+from lma_core.train.placement import run_device
 from lma_core.train.ppo import PPO
 from lma_core.train.tracking_env import TrackingEnv, evaluate_tracking
 
@@ -38,16 +40,16 @@ def load_library(path: str | Path):
 
 
 def make_env(cfg: TrackingEnvConfig, num_envs: int, library, seed: int, clip_ids: torch.Tensor | None = None,
-             random_start: bool = True) -> TrackingEnv:
-    """A TrackingEnv over a fresh MuJoCo backend on the flat-ground scene."""
-    from lma_core.sim.backend_mujoco import MujocoBackend
+             random_start: bool = True, backend: str = "mujoco", device: str | torch.device = "cpu") -> TrackingEnv:
+    """A TrackingEnv over a fresh physics backend (``--backend``/``--device``) on the flat-ground scene."""
+    from lma_core.sim.backend_factory import make_backend
     from lma_core.sim.scene import build_scene
     from lma_core.sim.sport import SportPreset, load_sport
 
     preset = load_sport(cfg.physics_preset) if cfg.physics_preset else SportPreset()
     scene = build_scene(preset, num_players=1, players="humanoid", with_ball=False, sport="ground")
-    backend = MujocoBackend(scene, num_envs, cfg.physics_threads)
-    return TrackingEnv(cfg, library, backend, scene.index.control_dt, seed=seed, clip_ids=clip_ids,
+    physics = make_backend(scene, num_envs, backend, str(device), seed=seed, threads=cfg.physics_threads)
+    return TrackingEnv(cfg, library, physics, scene.index.control_dt, seed=seed, clip_ids=clip_ids,
                        random_start=random_start)
 
 
@@ -90,6 +92,7 @@ class TrackerTrainer:
 
     def __init__(self, cfg: TrackerConfig, preset_hash: str = "", library=None, holdout=None):
         self.cfg = cfg
+        self.device = run_device(cfg.run)
         torch.manual_seed(cfg.run.seed)
         torch.set_num_threads(cfg.run.torch_threads)
         self.library = library if library is not None else load_library(cfg.env.motion_lib)
@@ -97,14 +100,18 @@ class TrackerTrainer:
         self.train_ids, self.holdout_ids = split_clips(self.library, cfg.env.holdout_clips)
         if self.holdout is not None:
             self.holdout_ids = torch.arange(self.holdout.num_clips)
-        self.env = make_env(cfg.env, cfg.env.num_envs, self.library, cfg.run.seed, clip_ids=self.train_ids)
+        self.env = self.make_env(cfg.env.num_envs, self.library, cfg.run.seed, clip_ids=self.train_ids)
         actor, critic = build_tracker(self.env.obs_dim, self.env.act_dim, cfg.net.actor_hidden,
                                       cfg.net.critic_hidden, cfg.net.activation)
-        self.ppo = PPO(cfg.ppo, actor, critic, self.env.obs_dim, self.env.act_dim)
+        self.ppo = PPO(cfg.ppo, actor, critic, self.env.obs_dim, self.env.act_dim, device=self.device)
         self.obs = self.env.reset()
         self._eval_envs: dict[str, TrackingEnv] = {}
         self.preset_hash = preset_hash
         self.hashes = data_hashes(cfg.env) if library is None else {"motion_lib": "in-memory"}
+
+    def make_env(self, num_envs: int, library, seed: int, **kw) -> TrackingEnv:
+        """A TrackingEnv on this run's backend and device."""
+        return make_env(self.cfg.env, num_envs, library, seed, backend=self.cfg.run.backend, device=self.device, **kw)
 
     @property
     def env_steps(self) -> int:
@@ -125,7 +132,7 @@ class TrackerTrainer:
     def policy(self) -> TrackerPolicy:
         """The current deterministic policy as a standalone module."""
         pol = TrackerPolicy.from_tensors(self.weights(), self.arch())
-        return pol.eval()
+        return pol.to(self.device).eval()
 
     def eval_sets(self) -> list[tuple[str, Any, torch.Tensor]]:
         """(name, library, clip ids) evaluated: training clips, and held-out clips if any."""
@@ -138,7 +145,7 @@ class TrackerTrainer:
         out = {}
         for name, lib, ids in self.eval_sets():
             if name not in self._eval_envs:
-                self._eval_envs[name] = make_env(self.cfg.env, len(ids), lib, self.cfg.run.seed + 1, random_start=False)
+                self._eval_envs[name] = self.make_env(len(ids), lib, self.cfg.run.seed + 1, random_start=False)
             res = evaluate_tracking(self._eval_envs[name], pol, ids)
             out.update({f"eval/{name}_{k}": v for k, v in res.items()})
         out["eval/train_success_score"] = success_score(out, "train")
@@ -213,12 +220,15 @@ def measure_speed(cfg: TrackerConfig, seconds: float = 20.0, library=None) -> di
 
     trainer = TrackerTrainer(cfg, library=library)
     env, N = trainer.env, trainer.env.num_envs
-    zero = torch.zeros(N, 1, env.act_dim, dtype=torch.float64)
+    zero = torch.zeros(N, 1, env.act_dim, dtype=torch.float64, device=env.device)
+    sync = torch.cuda.synchronize if env.device.type == "cuda" else (lambda: None)
 
     def rate(fn) -> float:
+        sync()
         n, t0 = 0, time.perf_counter()
         while time.perf_counter() - t0 < seconds / 3:
             n += fn()
+        sync()
         return n / (time.perf_counter() - t0)
 
     def bare() -> int:
@@ -226,7 +236,7 @@ def measure_speed(cfg: TrackerConfig, seconds: float = 20.0, library=None) -> di
         return N
 
     def env_step() -> int:
-        env.step(torch.zeros(N, env.act_dim))
+        env.step(torch.zeros(N, env.act_dim, device=env.device))
         return N
 
     def full() -> int:
@@ -239,6 +249,7 @@ def measure_speed(cfg: TrackerConfig, seconds: float = 20.0, library=None) -> di
     env_sps = rate(env_step)
     trainer.obs = env.reset()
     loop_sps = rate(full)
-    return {"num_envs": N, "physics_threads": cfg.env.physics_threads, "torch_threads": cfg.run.torch_threads,
+    return {"num_envs": N, "backend": cfg.run.backend, "device": str(env.device),
+            "physics_threads": cfg.env.physics_threads, "torch_threads": cfg.run.torch_threads,
             "bare_physics_sps": bare_sps, "env_sps": env_sps, "ppo_loop_sps": loop_sps,
             "loop_fraction_of_bare": loop_sps / bare_sps, "actor_hidden": list(cfg.net.actor_hidden)}

@@ -32,6 +32,7 @@ class ToyTaskEnv:
     def __init__(self, num_worlds: int, seed: int = 0, style_reward=None, length: int = 12,
                  goal: tuple[float, float, float] = (0.4, -0.3, 0.2)):
         self.num_worlds, self.num_players, self.mode, self.action_dim = num_worlds, 1, "task", 69
+        self.device = torch.device("cpu")
         self.dt, self.length = 1 / 30, length
         self.preset, self.ep = SportPreset(), EpisodeConfig()
         self.reward_cfg = RewardConfig(task_weight=0.5, style_weight=0.5)  # as presets/tennis.toml
@@ -125,8 +126,9 @@ def toy(monkeypatch):
     """Trainer builds ToyTaskEnv instead of the MuJoCo sport env (``made.goal`` sets its goal)."""
     made = _Made()
 
-    def fake(cfg, num_worlds, seed, style_reward=None):
+    def fake(cfg, num_worlds, seed, style_reward=None, backend="mujoco", device="cpu"):
         made.append(ToyTaskEnv(num_worlds, seed, style_reward, goal=made.goal))
+        made.placements.append((backend, str(device)))
         return made[-1]
 
     monkeypatch.setattr(task_mod, "make_sport_env", fake)
@@ -137,6 +139,10 @@ def toy(monkeypatch):
 
 class _Made(list):
     goal = (0.4, -0.3, 0.2)
+
+    def __init__(self):
+        super().__init__()
+        self.placements: list[tuple[str, str]] = []
 
 
 def _cfg(prior: Path, steps: int, **amp) -> TaskConfig:
