@@ -288,3 +288,27 @@ def test_speed_report_has_the_three_rates(tmp_path, toy):
     res = measure_task_speed(_cfg(_prior(tmp_path), 10**9), _prior(tmp_path / "p"), seconds=0.9)
     assert res["env_sps"] > 0 and res["env_with_prior_sps"] > 0 and res["train_loop_sps"] > 0
     assert toy[-1].closed and res["num_envs"] == 16
+
+
+def test_run_backend_and_device_reach_the_sport_envs(tmp_path, toy):
+    """``run.backend``/``run.device`` (the --backend/--device flags) go to every sport env it builds."""
+    import dataclasses
+
+    cfg = _cfg(_prior(tmp_path), 10**9)
+    cfg = dataclasses.replace(cfg, run=dataclasses.replace(cfg.run, backend="warp", device="cpu"))
+    tr = TaskTrainer(cfg)
+    tr.evaluate()
+    assert toy.placements == [("warp", "cpu"), ("warp", "cpu")]  # training env, evaluation env
+    assert tr.ppo.device == torch.device("cpu") and tr.env.stats.device == torch.device("cpu")
+    assert tr.meta()["config"]["run"]["backend"] == "warp"
+
+
+def test_make_sport_env_builds_the_named_backend():
+    from lma_core.sim.backend_mujoco import MujocoBackend
+    from lma_core.train.task import make_sport_env
+
+    env = make_sport_env(TaskEnvConfig(num_envs=2, physics_threads=1), 2, 0, backend="mujoco", device="cpu")
+    try:
+        assert isinstance(env.backend, MujocoBackend) and env.device == torch.device("cpu")
+    finally:
+        env.close()
