@@ -371,12 +371,17 @@ class Check:
                     rc = p.wait()
         files = sorted(str(f.relative_to(self.out)) for f in run.rglob("*") if f.is_file()) if run.exists() else []
         metrics = run / "metrics.csv"
-        last = metrics.read_text().splitlines()[-1] if metrics.is_file() and metrics.stat().st_size else None
-        header = metrics.read_text().splitlines()[0] if last else None
+        rows = metrics.read_text().splitlines() if metrics.is_file() and metrics.stat().st_size else []
+        last = rows[-1] if rows else None
+        header = rows[0] if last else None
+        sps = [float(r.rsplit(",", 1)[1]) for r in rows[1:] if r.split(",")[2:3] == ["charts/sps"]]
+        steps = max((int(r.split(",", 1)[0]) for r in rows[1:]), default=0)
         self.doc["train"] = {"command": " ".join(cmd), "backend_flags": self.train_flags,
                              "seconds": round(time.monotonic() - t0, 1),
                              "stopped_at_time_limit": stopped, "returncode": rc, "files": files,
                              "checkpoints": [f for f in files if f.endswith((".safetensors", ".json")) and "ckpt" in f],
+                             "env_steps_logged": steps, "updates_logged": len(sps),
+                             "train_env_steps_per_s_median": sorted(sps)[len(sps) // 2] if sps else None,
                              "metrics_header": header, "metrics_last": last}
         if not stopped and rc != 0:
             self.error("train", f"trainer exited {rc} after {self.doc['train']['seconds']} s (see train.log)")

@@ -171,14 +171,21 @@ def load_optimizer_tensors(opt: torch.optim.Optimizer, tensors: dict[str, torch.
 
 
 def rng_tensors() -> dict[str, torch.Tensor]:
-    """torch's global RNG state, so a resumed run continues the same random stream."""
-    return {"rng.torch": torch.get_rng_state()}
+    """torch's global RNG state (and the current GPU's, once CUDA is in use: PPO samples its
+    actions there on ``--device cuda``), so a resumed run continues the same random stream."""
+    out = {"rng.torch": torch.get_rng_state()}
+    if torch.cuda.is_available() and torch.cuda.is_initialized():
+        out["rng.cuda"] = torch.cuda.get_rng_state()
+    return out
 
 
 def load_rng_tensors(tensors: dict[str, torch.Tensor]) -> None:
-    """Restore what rng_tensors saved (absent in weights-only checkpoints)."""
+    """Restore what rng_tensors saved (absent in weights-only checkpoints; the GPU state only
+    where CUDA is available)."""
     if "rng.torch" in tensors:
         torch.set_rng_state(tensors["rng.torch"])
+    if "rng.cuda" in tensors and torch.cuda.is_available():
+        torch.cuda.set_rng_state(tensors["rng.cuda"])
 
 
 def export_weights(src: str | Path, dst_stem: str | Path, drop_prefixes: tuple[str, ...] = ("optim.", "rng.", "critic.", "value_norm.")) -> Path:

@@ -312,6 +312,8 @@ def test_gpu_check_cpu_dry_run_end_to_end(tmp_path):
     train = doc["train"]
     if "skipped" not in train:
         assert train["checkpoints"] and train["metrics_last"], train
+        assert train["backend_flags"] and "--backend warp --device cpu" in train["command"], train
+        assert train["train_env_steps_per_s_median"] > 0 and train["env_steps_logged"] > 0, train
 
 
 def test_cuda_device_follows_torchrun_local_rank(monkeypatch):
