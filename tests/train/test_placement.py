@@ -261,3 +261,8 @@ def test_cli_trainers_on_warp_cpu(tmp_path):
     assert res.exit_code == 0, res.output
     assert _placements(task_run) == [warp]
     assert json.loads((task_run / "summary.json").read_text())["env_steps"] == 8
+    res = _invoke("train", "task-eval", "--checkpoint", str(task_run / "final.json"), "--episodes", "1", "--envs", "2",
+                  "--max-s", "0.5", "--threads", "1", "--no-corners", "--backend", "warp", "--device", "cpu")
+    assert res.exit_code == 0, res.output
+    doc = json.loads((task_run / "eval" / "eval.json").read_text())
+    assert (doc["backend"], doc["device"]) == ("warp", "cpu")
