@@ -32,8 +32,10 @@ from lma_core.train.tracking_env import TrackingEnv, evaluate_tracking
 
 
 @torch.no_grad()
-def prior_fall_rate(env: TrackingEnv, vae: MotionVAE, seconds: float, fall_height: float) -> dict[str, float]:
-    """Prior-alone rollouts from the standing keyframe: z ~ R(z | s_t), a = pi_l(s_t, z).
+def prior_fall_rate(env: TrackingEnv, vae: MotionVAE, seconds: float, fall_height: float,
+                    sample: bool = True) -> dict[str, float]:
+    """Prior-alone rollouts from the standing keyframe: z ~ R(z | s_t) (or z = mu_R(s_t) when not
+    ``sample``: what a task policy whose residual a_h is 0 produces), a = pi_l(s_t, z).
 
     Returns the fraction of worlds whose pelvis dropped below ``fall_height`` (or went unstable)
     within ``seconds``, and the mean time until that happened (``seconds`` for those standing).
@@ -48,7 +50,7 @@ def prior_fall_rate(env: TrackingEnv, vae: MotionVAE, seconds: float, fall_heigh
         st = env.backend.state()
         s = proprio_obs(st.body_pos[:, 0].float(), st.body_quat[:, 0].float(), st.body_linvel[:, 0].float(),
                         st.body_angvel[:, 0].float())
-        a = vae.act_from_prior(s.nan_to_num(0.0), sample=True)
+        a = vae.act_from_prior(s.nan_to_num(0.0), sample=sample)
         env.backend.step((a.clamp(-1, 1).to(torch.float64) * env.scale).unsqueeze(1))
         st = env.backend.state()
         z = st.body_pos[:, 0, 0, 2].to(dev)
@@ -194,8 +196,12 @@ class PriorTrainer:
         s, ref = self._split(self.obs)
         mu_e, logvar_e, mu_p, logvar_p = self.vae.encode(s, ref)
         out["eval/kl"] = float(gaussian_kl(mu_e, logvar_e, mu_p, logvar_p).mean())
-        fr = prior_fall_rate(self._eval_env("standing", self.library, self.cfg.run.eval_episodes), self.vae, self.cfg.distill.eval_prior_s, self.cfg.distill.fall_height)
+        standing = self._eval_env("standing", self.library, self.cfg.run.eval_episodes)
+        d = self.cfg.distill
+        fr = prior_fall_rate(standing, self.vae, d.eval_prior_s, d.fall_height)
         out.update({f"eval/prior_{k}": v for k, v in fr.items()})
+        fr = prior_fall_rate(standing, self.vae, d.eval_prior_s, d.fall_height, sample=False)
+        out.update({f"eval/prior_mean_{k}": v for k, v in fr.items()})
         out["eval/train_success_score"] = success_score(out, "train")
         self.vae.train()
         return out
@@ -237,7 +243,8 @@ def train_prior(cfg: PriorConfig, tracker_path: str | Path, out_dir: str | Path,
                       progress_keys=("losses/action", "losses/kl", "charts/success", "charts/mpjpe_mm"),
                       best_key="eval/train_success_score",
                       curve_keys=("charts/reward", "eval/train_success", "eval/train_mpjpe_mm", "eval/kl",
-                                  "eval/prior_fall_rate", "eval/teacher_train_success", "losses/latent_ar"))
+                                  "eval/prior_fall_rate", "eval/prior_mean_fall_rate", "eval/teacher_train_success",
+                                  "losses/latent_ar"))
 
 
 def load_prior(path: str | Path) -> tuple[MotionVAE, dict[str, Any]]:

@@ -40,7 +40,8 @@ def test_tracker_then_prior_end_to_end(tmp_path):
                                    "env": {**TINY_ENV, "holdout_clips": ["stand_1"]}, "run": TINY_RUN})
     s = train_prior(pcfg, tmp_path / "tr" / "final.json", tmp_path / "pr", library=lib)
     ev = s["final_eval"]
-    for k in ("eval/train_success", "eval/teacher_train_success", "eval/kl", "eval/prior_fall_rate"):
+    for k in ("eval/train_success", "eval/teacher_train_success", "eval/kl", "eval/prior_fall_rate",
+              "eval/prior_mean_fall_rate", "eval/prior_mean_time_to_fall_s"):
         assert k in ev, k
     assert 0.0 <= ev["eval/prior_fall_rate"] <= 1.0 and ev["eval/kl"] >= 0.0
     vae, meta = load_prior(tmp_path / "pr" / "final.json")
