@@ -25,9 +25,11 @@ from lma_core.errors import ConfigError, SimulationError
 from lma_core.rally.bench import BenchConfig
 from lma_core.rally.format import Events, Rally, Shots
 from lma_core.rally.kinematic_body import KinematicBodyConfig, pose_body, racket_from_hand
-from lma_core.rally.players import Player, file_sha256, load_player
+from lma_core.rally.players import Player, ScriptedRacketPlayer, file_sha256, load_player
+from lma_core.rally.rally_env import RallyEnv, StepInfo, VecRallyEnv, supports
 from lma_core.rally.shots import ShotPlan, check_plan, parse_shots, plan_from
 from lma_core.sim.ball import predict_landing
+from lma_core.sim.events import REASONS
 from lma_core.sim.humanoid import rest_pelvis_height
 from lma_core.sim.sport import SportPreset, load_sport
 from lma_core.skeleton.fk import dof_to_local_quat, forward_kinematics_np
@@ -62,6 +64,13 @@ class RallyConfig:
     """Frame rate of exported USD/BVH (the Rally itself is always recorded at 30 Hz)."""
     num_threads: int = 1
     """MuJoCo threads (one world: more threads do not help)."""
+    torch_threads: int = 1
+    """Torch intra-op threads while generating (restored after): policy inference on a
+    two-player batch gains little from more, and on a busy machine extra threads only spin."""
+    fast: bool = True
+    """Generate with the one-world :class:`~lma_core.rally.rally_env.RallyEnv` and the scripted
+    players' scalar twin (bit-identical to, and several times faster than, the batched
+    ``SportVecEnv`` path that ``fast = false`` runs; ball drag always takes the batched path)."""
     preview: bool = True
     """``lma rally`` writes a PNG preview beside the USD."""
     bvh: bool = True
@@ -162,8 +171,7 @@ class _Recorder:
         self.events: list[tuple[int, str, int, np.ndarray]] = []
 
     def frame(self) -> None:
-        st = self.env.backend.state()
-        qpos = st.qpos[0].detach().cpu().numpy().astype(np.float64)
+        qpos = self.env.backend.state().qpos[0].detach().cpu().numpy().astype(np.float64)
         bq = self.ix.ball_qpos
         self.frames["ball_pos"].append(qpos[bq][:3].copy())
         self.frames["ball_quat"].append(qpos[bq][3:7].copy())
@@ -172,21 +180,19 @@ class _Recorder:
             self.frames["racket_pos"].append(np.stack([qpos[pl.qpos][:3] for pl in self.ix.players]))
             self.frames["racket_quat"].append(np.stack([qpos[pl.qpos][3:7] for pl in self.ix.players]))
 
-    def step_events(self, f: int, info: dict[str, Any], ball_pos: np.ndarray) -> None:
-        ev = info["events"]
+    def step_events(self, f: int, info: StepInfo, ball_pos: np.ndarray) -> None:
+        ev = info.events
         for p in range(2):
-            if bool(ev.hit[0, p]):
-                self.events.append((f, "hit", p, ev.hit_pos[0, p].cpu().numpy()))
+            if ev.hit[p]:
+                self.events.append((f, "hit", p, ev.hit_pos[p]))
         for half in range(2):
-            if bool(ev.landed[0, half]):
-                self.events.append((f, "bounce", half, ev.land_pos[0].cpu().numpy()))
-        if bool(ev.net[0]):
+            if ev.landed[half]:
+                self.events.append((f, "bounce", half, ev.land_pos))
+        if ev.net:
             self.events.append((f, "net", -1, ball_pos))
-        if bool(info["done"][0]):
-            from lma_core.sim.events import REASONS
-
-            winner = int(info["winner"][0])
-            reason = REASONS[int(info["reason"][0])]
+        if info.done:
+            winner = info.winner
+            reason = REASONS[info.reason]
             if winner >= 0 or reason != "none":
                 self.events.append((f, reason, 1 - winner if winner >= 0 else -1, ball_pos))
             else:
@@ -220,17 +226,22 @@ def generate_rally(sport: str | Path = "table_tennis", *, preset: str | Path | N
         raise ConfigError("generate_rally", "seconds", f"expected 0 < seconds <= {cfg.max_seconds:g}, found {seconds:g}")
     pls, player_meta = _resolve_players(cfg, sp, method, checkpoints, players)
 
-    from lma_core.sim.vec_env import SportVecEnv
-
+    fast = cfg.fast and supports(sp)
+    for p in pls:
+        if isinstance(p, ScriptedRacketPlayer):
+            p.fast = fast
+    Env = RallyEnv if fast else VecRallyEnv
+    prev_threads = torch.get_num_threads()
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(seed)
-        env = SportVecEnv(sp, num_worlds=1, num_players=2, mode=mode, seed=seed,
-                          players="kinematic_racket" if pls[0].body == "kinematic" else "humanoid",
-                          num_threads=cfg.num_threads)
+        torch.set_num_threads(cfg.torch_threads)
+        env = Env(sp, mode=mode, seed=seed, players="kinematic_racket" if pls[0].body == "kinematic" else "humanoid",
+                  num_threads=cfg.num_threads, observe=any(getattr(p, "needs_obs", True) for p in pls))
         try:
             rec, shot_out = _run(env, pls, cfg, plan, seconds, shots, seed, progress, timings)
         finally:
             env.close()
+            torch.set_num_threads(prev_threads)
     t0 = time.perf_counter()
     rally = _assemble(rec, sp, cfg, pls, player_meta, plan, shot_out, mode, seed,
                       sport=str(sport), preset=str(preset or "rally"), method=method, unstable=env.unstable_resets)
@@ -259,37 +270,39 @@ def _run(env: Any, pls: list[Player], cfg: RallyConfig, plan: ShotPlan | None, s
     for step in range(max_steps):
         for s in (0, 1):
             if queue[s]:
-                xy = torch.as_tensor(plan.targets[queue[s][0]], dtype=torch.float32)
-                if not torch.allclose(env.ball_target[0, s, :2], xy):
-                    env.set_ball_target([0], s, xy)
-                    obs = env._observe()  # p_ball* is part of s_g: the players must see the new target
+                xy = tuple(torch.as_tensor(plan.targets[queue[s][0]], dtype=torch.float32).tolist())
+                if env.ball_target_xy(s) != xy:
+                    env.set_ball_target(s, xy)
+                    if obs is not None:
+                        obs = env.observe()  # p_ball* is part of s_g: the players must see the new target
         t0 = time.perf_counter()
-        actions = torch.stack([p.act({k: v[:, s] for k, v in obs.items()}) for s, p in enumerate(pls)], dim=1)
+        actions = torch.stack([p.act({} if obs is None else {k: v[:, s] for k, v in obs.items()})
+                               for s, p in enumerate(pls)], dim=1)
         t1 = time.perf_counter()
-        before = env.backend.state()
-        pre_pos, pre_vel = before.ball_pos.clone(), before.ball_vel.clone()
-        obs, _, _, _, info = env.step(actions)
+        pre_pos, pre_vel = env.ball_state()
+        obs, info = env.step(actions)
         timings["players_s"] = timings.get("players_s", 0.0) + t1 - t0
         timings["env_step_s"] = timings.get("env_step_s", 0.0) + time.perf_counter() - t1
-        if bool(info["unstable"].any()):
+        if info.unstable:
             raise SimulationError(f"the simulation went unstable at t = {(step + 1) / fps:.2f} s (seed {seed})")
         f = step + 1
-        ev = info["events"]
+        ev = info.events
         ball_now = env.backend.state().qpos[0, env.index.ball_qpos][:3].cpu().numpy().astype(np.float64)
-        if flying is not None and bool(ev.landed[0].any()):
-            landing[flying], outcome[flying] = ev.land_pos[0].cpu().numpy(), "landed"
+        if flying is not None and (ev.landed[0] or ev.landed[1]):
+            landing[flying], outcome[flying] = ev.land_pos, "landed"
             flying = None
         for s in (0, 1):
-            if bool(ev.hit[0, s]):
+            if ev.hit[s]:
                 hits_total += 1
                 if flying is not None and s != plan.players[flying]:  # taken out of the air
-                    landing[flying] = predict_landing(env.court, pre_pos.to(torch.float32), pre_vel.to(torch.float32))[0].numpy()
+                    pre = torch.tensor([pre_pos, pre_vel], dtype=torch.float64).to(torch.float32)
+                    landing[flying] = predict_landing(env.court, pre[:1], pre[1:])[0].numpy()
                     outcome[flying] = "volleyed"
                 flying = None
                 if queue[s]:
                     flying = queue[s].pop(0)
                     outcome[flying] = "fault"  # until it lands
-        if flying is not None and bool(info["done"][0]):
+        if flying is not None and info.done:
             flying = None  # the point ended before the planned shot landed (net, out of play)
         rec.step_events(f, info, ball_now)
         rec.frame()

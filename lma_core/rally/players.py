@@ -67,6 +67,10 @@ class ScriptedRacketPlayer:
     seat: int = 0
     name: str = "scripted"
     body: Body = "kinematic"
+    fast: bool = True
+    """Use the scalar twin ``ScriptedPlayer.act_fast`` (same actions bit for bit) where it applies."""
+    needs_obs: bool = False
+    """The scripted racket reads the physics state, not observations (the env may skip them)."""
     _env: Any = field(default=None, repr=False)
     _impl: Any = field(default=None, repr=False)
 
@@ -79,8 +83,11 @@ class ScriptedRacketPlayer:
 
     def act(self, obs: dict[str, Tensor]) -> Tensor:
         """Racket pose and velocity ``(N, 13)`` toward the env's current p_ball* for this seat."""
-        env = self._env
-        return self._impl.act(env.backend.state(), env.ball_target[:, self.seat], env.index).to(torch.float32)
+        env, impl = self._env, self._impl
+        state = env.backend.state()
+        if self.fast and impl.fast_ok and state.qpos.device.type == "cpu":
+            return impl.act_fast(state, env.ball_target[:, self.seat], env.index)
+        return impl.act(state, env.ball_target[:, self.seat], env.index).to(torch.float32)
 
 
 def _load_scripted(checkpoint: Path | None, *, preset: Any, seat: int, device: str = "cpu") -> Player:

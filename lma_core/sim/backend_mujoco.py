@@ -37,6 +37,8 @@ _K = len(CONTACT_KINDS)
 _log = logging.getLogger("lma_core.sim.mujoco")
 _FOUND = 1 << int(mujoco.mjtConDataField.mjCONDATA_FOUND)
 _POS = 1 << int(mujoco.mjtConDataField.mjCONDATA_POS)
+_NEXT, _AFTER = np.array([1, 2, 0]), np.array([2, 0, 1])
+"""Axis permutations of the cross product's terms (x -> y, z; y -> z, x; z -> x, y)."""
 
 
 def _quiet_mujoco_warnings() -> None:
@@ -209,9 +211,10 @@ class MujocoBackend:
         Closing speed towards planes and boxes is the velocity component along the shortest gap
         (plus what gravity adds in one step); towards a racket, a bound: ball speed + face speed.
         """
-        q, v, r = wv.qpos, wv.qvel, self._r
-        bx, by, bz = q[self._bq], q[self._bq + 1], q[self._bq + 2]
-        vx, vy, vz = v[self._bv], v[self._bv + 1], v[self._bv + 2]
+        r = self._r
+        # Python floats: the same IEEE arithmetic as numpy scalars, several times faster
+        bx, by, bz = wv.qpos[self._bq:self._bq + 3].tolist()
+        vx, vy, vz = wv.qvel[self._bv:self._bv + 3].tolist()
         speed = math.sqrt(vx * vx + vy * vy + vz * vz)
         look, g = self._look, self._gdt
         closing = 0.0
@@ -236,7 +239,7 @@ class MujocoBackend:
                 closing = max(closing, c)
         xpos = wv.xpos
         for body, radius in self._rackets:
-            rx, ry, rz = xpos[body]
+            rx, ry, rz = xpos[body].tolist()
             gap = math.sqrt((bx - rx) ** 2 + (by - ry) ** 2 + (bz - rz) ** 2) - r - radius
             if gap > look * (speed + self._racket_speed_cap):
                 continue  # too far even for the fastest swing
@@ -358,23 +361,22 @@ class MujocoBackend:
         b, sel = self._b, self._sel
         if sel.size:
             N = self.num_worlds
-            # cvel = [omega, v] with v the velocity of the point at the root's subtree com
+            # cvel = [omega, v] with v the velocity of the point at the root's subtree com;
+            # origin velocity v + omega x arm, component i = v_i + w_j a_k - w_k a_j (j, k = i+1, i+2)
             cv = self._cvel[:, sel]
-            w, v = cv[..., :3], cv[..., 3:]
-            arm = self._xpos[:, sel] - self._subcom[:, self._sel_root]
-            lin = np.empty_like(v)
-            lin[..., 0] = v[..., 0] + w[..., 1] * arm[..., 2] - w[..., 2] * arm[..., 1]
-            lin[..., 1] = v[..., 1] + w[..., 2] * arm[..., 0] - w[..., 0] * arm[..., 2]
-            lin[..., 2] = v[..., 2] + w[..., 0] * arm[..., 1] - w[..., 1] * arm[..., 0]
+            xp, xq = self._xpos[:, sel], self._xquat[:, sel]
+            w = cv[..., :3]
+            arm = xp - self._subcom[:, self._sel_root]
+            lin = cv[..., 3:] + w[..., _NEXT] * arm[..., _AFTER] - w[..., _AFTER] * arm[..., _NEXT]
             nb = self._body_idx.size
             if nb:
-                b["body_pos"].reshape(N, nb, 3)[:] = self._xpos[:, self._body_idx]
-                b["body_quat"].reshape(N, nb, 4)[:] = self._xquat[:, self._body_idx]
+                b["body_pos"].reshape(N, nb, 3)[:] = xp[:, :nb]
+                b["body_quat"].reshape(N, nb, 4)[:] = xq[:, :nb]
                 b["body_linvel"].reshape(N, nb, 3)[:] = lin[:, :nb]
                 b["body_angvel"].reshape(N, nb, 3)[:] = w[:, :nb]
             if self._racket_idx.size:
-                b["racket_pos"][:] = self._xpos[:, self._racket_idx]
-                b["racket_quat"][:] = self._xquat[:, self._racket_idx]
+                b["racket_pos"][:] = xp[:, nb:]
+                b["racket_quat"][:] = xq[:, nb:]
                 b["racket_linvel"][:] = lin[:, nb:]
         if self._has_ball:
             b["ball_pos"][:] = self._qpos[:, self._bq:self._bq + 3]
@@ -386,8 +388,15 @@ class MujocoBackend:
         """The (shared, in-place updated) state after the last step/write/reset."""
         return self._state
 
+    def numpy_state(self) -> dict[str, np.ndarray]:
+        """The same shared buffers as :meth:`state` as numpy arrays (``qpos``, ``qvel`` and every
+        ``WorldState`` field): callers that read a few numbers per step skip the tensor wrappers."""
+        return {"qpos": self._qpos, "qvel": self._qvel, **self._b}
+
     def _ids(self, world_ids) -> np.ndarray:
-        ids = np.asarray(torch.as_tensor(world_ids).reshape(-1).cpu().numpy(), dtype=np.int64)
+        if isinstance(world_ids, torch.Tensor):
+            world_ids = world_ids.reshape(-1).cpu().numpy()
+        ids = np.asarray(world_ids, dtype=np.int64).reshape(-1)
         if ids.size and (ids.min() < 0 or ids.max() >= self.num_worlds):
             raise SimulationError(f"world ids must be in [0, {self.num_worlds}), found {ids.min()}..{ids.max()}")
         return ids
@@ -400,11 +409,11 @@ class MujocoBackend:
         self._unstable[w] = False
         self._warned[w] = False
 
-    def write_state(self, world_ids, qpos: torch.Tensor, qvel: torch.Tensor) -> None:
+    def write_state(self, world_ids, qpos: torch.Tensor | np.ndarray, qvel: torch.Tensor | np.ndarray) -> None:
         """Overwrite qpos/qvel of some worlds, clear solver warm start and flags, mj_forward."""
         ids = self._ids(world_ids)
-        qp = torch.as_tensor(qpos).detach().to("cpu", torch.float64).reshape(len(ids), -1).numpy()
-        qv = torch.as_tensor(qvel).detach().to("cpu", torch.float64).reshape(len(ids), -1).numpy()
+        qp, qv = (np.asarray(x, np.float64).reshape(len(ids), -1) if isinstance(x, np.ndarray)
+                  else torch.as_tensor(x).detach().to("cpu", torch.float64).reshape(len(ids), -1).numpy() for x in (qpos, qvel))
         if qp.shape[1] != self.model.nq or qv.shape[1] != self.model.nv:
             raise SimulationError(f"write_state needs qpos [M, {self.model.nq}] and qvel [M, {self.model.nv}], found {qp.shape}, {qv.shape}")
         for j, w in enumerate(ids):

@@ -52,7 +52,6 @@ from lma_core.sim.ball import Court, aim, court_from_preset, landing_time, side_
 from lma_core.sim.config import ContactConfig
 from lma_core.sim.scene import SceneIndex
 from lma_core.sim.sport import SportPreset
-from lma_core.skeleton.rotations import matrix_to_quat, quat_rotate, quat_rotate_inv
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -136,6 +135,13 @@ class ScriptedPlayer:
         self.ready = torch.tensor([self.hit_x, 0.0, c.surface_z + self.cfg.ready_height], dtype=torch.float64)
         self.ready_normal = torch.tensor([-self.s, 0.0, 0.0], dtype=torch.float64)
         self._follow: Tensor | None = None
+        self.fast_ok = c.drag == 0.0
+        """:meth:`act_fast` applies (its closed-form flight has no drag)."""
+        self._memory: list[_Memory] = []
+        self._surface = contact_kind("surface")
+        self._rackets = (contact_kind("racket_0"), contact_kind("racket_1"))
+        self._ready1 = [self.hit_x, 0.0, c.surface_z + self.cfg.ready_height]
+        self._ready_normal1 = (-self.s, 0.0, 0.0)
         self._last_plan: tuple[Tensor, Tensor, Tensor, Tensor] | None = None
         self.bounced: Tensor | None = None
         """(N,) the ball bounced on this player's half since it was last hit (why a state: a
@@ -275,10 +281,10 @@ class ScriptedPlayer:
         self._last_plan = (valid, t_hit, hit_pos, v_in)
         v_out = self.return_velocity(hit_pos, v_in, self.safe_target(target.to(f)))
         dv = v_out - v_in
-        normal = dv / dv.norm(dim=-1, keepdim=True).clamp_min(1e-9)
+        normal = dv / _norm(dv).unsqueeze(-1).clamp_min(1e-9)
         u = v_in + dv / (1 + self.racket_e)
-        spin_v = torch.cross(spin, -normal * self.court.ball_radius, dim=-1)
-        u = u + spin_v - (spin_v * normal).sum(-1, keepdim=True) * normal
+        spin_v = _cross(spin, -normal * self.court.ball_radius)
+        u = u + spin_v - _dot(spin_v, normal).unsqueeze(-1) * normal
         face_hit = hit_pos - normal * self.face_offset
         swing = valid & (t_hit <= self.cfg.swing_time)
         line_pos = face_hit - u * t_hit.unsqueeze(-1)
@@ -311,7 +317,211 @@ class ScriptedPlayer:
     @staticmethod
     def to_qpos_qvel(action: Tensor) -> tuple[Tensor, Tensor]:
         """Free-joint qpos ``(..., 7)`` and qvel ``(..., 6)`` (angular velocity in the body frame)."""
-        return action[..., :7], torch.cat([action[..., 7:10], quat_rotate_inv(action[..., 3:7], action[..., 10:13])], -1)
+        return action[..., :7], torch.cat([action[..., 7:10], _rotate_inv(action[..., 3:7], action[..., 10:13])], -1)
+
+    # ---------------------------------------------------------------- scalar twin
+
+    def act_fast(self, state: WorldState, target: Tensor, index: SceneIndex) -> Tensor:
+        """:meth:`act` computed world by world in Python floats: the same ``(N, 13)`` bit for bit
+        (as float32, what the env takes), about 30x faster for the one world of a rally.
+
+        CPU state only, no ball drag (``fast_ok``). It keeps its own per-world memory: call either
+        ``act`` or ``act_fast`` on one instance, not both.
+        """
+        if not self.fast_ok:
+            raise ValueError("act_fast needs a drag-free ball; use act()")
+        ball_q, ball_v = state.qpos[:, index.ball_qpos].tolist(), state.qvel[:, index.ball_qvel].tolist()
+        bp, bv = state.ball_pos.tolist(), state.ball_vel.tolist()
+        pl = index.players[self.player]
+        contact = state.ball_contact.tolist()
+        surf_x = state.ball_contact_pos[:, self._surface, 0].tolist()
+        cur = state.racket_pos[:, self.player].tolist()
+        tg = target.tolist()
+        n = len(ball_q)
+        if len(self._memory) != n:
+            self._memory = [_Memory() for _ in range(n)]
+        out = []
+        for w in range(n):
+            mem = self._memory[w]
+            follow = mem.follow is not None and mem.follow > 0
+            racket = (state.qpos[w, pl.qpos].tolist(), state.qvel[w, pl.qvel].tolist()) if follow else None
+            out.append(self._act1(mem, bp[w], bv[w], ball_q[w][3:7], ball_v[w][3:6], contact[w], surf_x[w], cur[w], tg[w],
+                                  racket))
+        return torch.tensor(out, dtype=torch.float32)
+
+    def _act1(self, mem: "_Memory", bp: list[float], bv: list[float], ball_quat: list[float], ball_w: list[float],
+              contact: list[bool], surf_x: float, cur: list[float], target: list[float],
+              racket: tuple[list[float], list[float]] | None) -> list[float]:
+        """One world of :meth:`act` (same operations in the same order)."""
+        c, cfg, s = self.court, self.cfg, self.s
+        dt_step = c.control_dt
+        spin = _rotate1(ball_quat, ball_w)
+        # observe_contacts
+        racket_touch = contact[self._rackets[0]] or contact[self._rackets[1]]
+        away = bp[0] * s <= 0 or bv[0] * s < 0
+        mem.bounced = (mem.bounced or (contact[self._surface] and surf_x * s > 0)) and not racket_touch and not away
+        valid, t_hit, hit, v_in = self._plan1(bp, bv, mem.bounced)
+        if mem.plan is not None and mem.plan[0] and bp[2] < c.land_z + 0.25 * c.ball_radius:
+            valid, t_hit, hit, v_in = True, mem.plan[1] - dt_step, mem.plan[2], mem.plan[3]
+        mem.plan = (valid, t_hit, hit, v_in)
+        v_out = self._return_velocity1(hit, v_in, self._safe_target1(target))
+        dv = (v_out[0] - v_in[0], v_out[1] - v_in[1], v_out[2] - v_in[2])
+        nd = max(math.sqrt(_dot1(dv, dv)), 1e-9)
+        normal = (dv[0] / nd, dv[1] / nd, dv[2] / nd)
+        k = 1 + self.racket_e
+        r = c.ball_radius
+        spin_v = _cross1(spin, (-normal[0] * r, -normal[1] * r, -normal[2] * r))
+        d = _dot1(spin_v, normal)
+        u = [v_in[i] + dv[i] / k + spin_v[i] - d * normal[i] for i in range(3)]
+        face_hit = [hit[i] - normal[i] * self.face_offset for i in range(3)]
+        swing = valid and t_hit <= cfg.swing_time
+        if swing:
+            pos, vel = [face_hit[i] - u[i] * t_hit for i in range(3)], u
+        else:
+            goal = [face_hit[i] - u[i] * cfg.swing_time for i in range(3)] if valid else self._ready1
+            alpha = min(1.0, dt_step / cfg.settle_time)
+            pos = [cur[i] + alpha * (goal[i] - cur[i]) for i in range(3)]
+            vel = [(pos[i] - cur[i]) / dt_step for i in range(3)]
+        action = pos + _face_quat1(normal if valid else self._ready_normal1) + vel + [0.0, 0.0, 0.0]
+        left = cfg.follow_time + t_hit - dt_step if swing and t_hit < dt_step else 0.0
+        if mem.follow is not None and mem.follow > 0:
+            q, v = racket
+            action = q + v[:3] + list(_rotate1(q[3:7], v[3:6]))
+            left = mem.follow - dt_step
+        mem.follow = left
+        return action
+
+    def _plan1(self, bp: list[float], bv: list[float], bounced: bool) -> tuple[bool, float, tuple, tuple]:
+        """One world of :meth:`plan`."""
+        c, cfg, g, s = self.court, self.cfg, self.court.gravity, self.s
+        toward = bv[0] * s > 0
+        vz = bv[2] - c.vz_lag
+        t1 = max((vz + math.sqrt(max(vz * vz + 2 * g * (bp[2] - c.land_z), 0.0))) / g, 0.0)
+        lx, ly = bp[0] + bv[0] * t1, bp[1] + bv[1] * t1
+        before_plane = True if self.ground else (lx - self.hit_x) * s < 0
+        on_half = lx * s > 0 and (self.ground or (abs(lx) <= c.half_length and abs(ly) <= c.half_width))
+        mid_bounce = bp[2] < c.land_z + 0.25 * c.ball_radius and bv[2] < 0
+        if toward and before_plane and on_half and (not bounced or mid_bounce):
+            p0, v0, t0 = (lx, ly, c.land_z), (bv[0], bv[1], -self.bounce_e * (bv[2] - g * t1)), t1
+        else:
+            p0, v0, t0 = bp, bv, 0.0
+        vx = v0[0] if abs(v0[0]) > 1e-6 else 1e-6
+        tx = (self.hit_x - p0[0]) / vx
+        vz_path = v0[2] - c.vz_lag
+        disc = vz_path * vz_path + 2 * g * (p0[2] - (c.surface_z + cfg.hit_height))
+        tz = (vz_path + math.sqrt(max(disc, 0.0))) / g if disc >= 0 else 0.0
+        if not tx >= -cfg.follow_time:
+            tx = math.inf
+        if tx < 0:
+            tz = tx
+        dt_hit = min(tx, tz)
+        hit = (p0[0] + v0[0] * dt_hit, p0[1] + v0[1] * dt_hit, p0[2] + vz_path * dt_hit - 0.5 * g * (dt_hit * dt_hit))
+        return toward and hit[0] * s > 0, t0 + dt_hit, hit, (v0[0], v0[1], v0[2] - g * dt_hit)
+
+    def _safe_target1(self, target: list[float]) -> tuple[float, float, float]:
+        """One world of :meth:`safe_target`."""
+        c, m = self.court, self.cfg.aim_margin
+        depth = min(max(-self.s * target[0], self.cfg.aim_min_depth), c.half_length - m)
+        y = min(max(target[1], -(c.half_width - m)), c.half_width - m)
+        return -self.s * depth, y, target[2]
+
+    def _return_velocity1(self, hit: tuple, v_in: tuple, target: tuple) -> tuple[float, float, float]:
+        """One world of :meth:`return_velocity` (``aim`` inlined, drag-free)."""
+        c, cfg = self.court, self.cfg
+        g = c.gravity
+        hx, hy, hz = hit
+        e = self.racket_e
+        gains = [(1 + e_alt) / (1 + e) for e_alt in (e - self.spread, e, e + self.spread)]
+        best, best_worst = None, -math.inf
+        for speed in cfg.return_speeds:
+            dx = target[0] - hx
+            vx = ((dx > 0) - (dx < 0)) * speed
+            t = _div(dx, vx)
+            nom = (vx, _div(target[1] - hy, t), _div(c.land_z - hz + 0.5 * g * t * t, t) + c.vz_lag)
+            dv = (nom[0] - v_in[0], nom[1] - v_in[1], nom[2] - v_in[2])
+            worst = math.inf
+            for f in gains:
+                v0, v1, v2 = v_in[0] + dv[0] * f, v_in[1] + dv[1] * f, v_in[2] + dv[2] * f
+                t_net = -hx / (v0 if abs(v0) > 1e-6 else 1e-6)
+                wz = v2 - c.vz_lag
+                z_net = hz + wz * t_net - 0.5 * g * (t_net * t_net)
+                clear = z_net - c.ball_radius - c.net_top if t_net > 0 else -1.0
+                t_land = (wz + math.sqrt(max(wz * wz + 2 * g * (hz - c.land_z), 0.0))) / g
+                depth = -self.s * (hx + v0 * t_land)
+                y = hy + v1 * t_land
+                up = max(wz, 0.0)
+                apex = hz + up * up / (2 * g)
+                worst = min(worst, clear - cfg.net_margin, depth, c.half_length - depth,
+                            c.half_width - abs(y), cfg.max_apex - apex)
+            if best is None or worst > best_worst:
+                best, best_worst = nom, worst
+        return best
+
+
+@dataclass
+class _Memory:
+    """Per-world state of :meth:`ScriptedPlayer.act_fast` (``bounced``, ``_last_plan``, ``_follow``)."""
+
+    bounced: bool = False
+    plan: tuple | None = None
+    follow: float | None = None
+
+
+def _div(a: float, b: float) -> float:
+    """``a / b`` with IEEE results for b = 0 (as torch gives them), not ZeroDivisionError."""
+    try:
+        return a / b
+    except ZeroDivisionError:
+        return math.nan if a == 0 or a != a else math.copysign(math.inf, a) * math.copysign(1.0, b)
+
+
+def _dot1(a, b) -> float:
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+def _cross1(a, b) -> tuple[float, float, float]:
+    ax, ay, az = a
+    bx, by, bz = b
+    return ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
+
+
+def _rotate1(q, v) -> tuple[float, float, float]:
+    """Scalar twin of :func:`_rotate`."""
+    w, u = q[0], q[1:4]
+    t = _cross1(u, v)
+    t = (2.0 * t[0], 2.0 * t[1], 2.0 * t[2])
+    k = _cross1(u, t)
+    return v[0] + w * t[0] + k[0], v[1] + w * t[1] + k[1], v[2] + w * t[2] + k[2]
+
+
+def racket_qpos_qvel1(action: list[float]) -> tuple[list[float], list[float]]:
+    """Scalar twin of :meth:`ScriptedPlayer.to_qpos_qvel` for one action (13 floats)."""
+    q = action[3:7]
+    return action[:7], action[7:10] + list(_rotate1((q[0], -q[1], -q[2], -q[3]), action[10:13]))
+
+
+def _face_quat1(n) -> list[float]:
+    """Scalar twin of :func:`face_quat` for one unit normal."""
+    d = 0.0 * n[0] + 0.0 * n[1] + 1.0 * n[2]
+    x = (0.0 - d * n[0], 0.0 - d * n[1], 1.0 - d * n[2])
+    if math.sqrt(_dot1(x, x)) < 1e-6:
+        x = _cross1((0.0, 1.0, 0.0), n)
+    nx = math.sqrt(_dot1(x, x))
+    x = (_div(x[0], nx), _div(x[1], nx), _div(x[2], nx))
+    y = _cross1(n, x)
+    m00, m10, m20 = x
+    m01, m11, m21 = y
+    m02, m12, m22 = n
+    cands = (1 + m00 + m11 + m22, 1 + m00 - m11 - m22, 1 - m00 + m11 - m22, 1 - m00 - m11 + m22)
+    best = max(range(4), key=cands.__getitem__)
+    r = math.sqrt(max(cands[best], 1e-12))
+    q = ((r * r, m21 - m12, m02 - m20, m10 - m01), (m21 - m12, r * r, m10 + m01, m02 + m20),
+         (m02 - m20, m10 + m01, r * r, m21 + m12), (m10 - m01, m02 + m20, m21 + m12, r * r))[best]
+    two_r = 2.0 * r
+    w, a, b, c = q[0] / two_r, q[1] / two_r, q[2] / two_r, q[3] / two_r
+    nq = max(math.sqrt(w * w + a * a + b * b + c * c), 1e-12)
+    w, a, b, c = w / nq, a / nq, b / nq, c / nq
+    return [-w, -a, -b, -c] if w < 0 else [w, a, b, c]
 
 
 _CALIBRATION: dict[str, tuple[float, float]] = {}
@@ -365,14 +575,67 @@ def face_quat(normal: Tensor) -> Tensor:
     """Racket orientation with face normal ``normal (..., 3)`` (local z) and the handle hanging down."""
     up = torch.zeros_like(normal)
     up[..., 2] = 1.0
-    x = up - (up * normal).sum(-1, keepdim=True) * normal
+    x = up - _dot(up, normal).unsqueeze(-1) * normal
     alt = torch.zeros_like(normal)
     alt[..., 1] = 1.0
-    degenerate = x.norm(dim=-1, keepdim=True) < 1e-6
-    x = torch.where(degenerate, torch.cross(alt, normal, dim=-1), x)
-    x = x / x.norm(dim=-1, keepdim=True)
-    y = torch.cross(normal, x, dim=-1)
-    return matrix_to_quat(torch.stack([x, y, normal], dim=-1))
+    degenerate = _norm(x).unsqueeze(-1) < 1e-6
+    x = torch.where(degenerate, _cross(alt, normal), x)
+    x = x / _norm(x).unsqueeze(-1)
+    y = _cross(normal, x)
+    return _columns_to_quat(x, y, normal)
+
+
+# Elementwise vector algebra. The scripted player has a scalar twin (``act_fast``) that must
+# agree with it bit for bit; torch's reductions and fused kernels (``norm``, ``linalg.cross``,
+# ``sum``) use FMA and their own summation order, which plain Python floats cannot reproduce,
+# so the torch path sticks to one IEEE operation per op, in the order the twin uses.
+
+def _dot(a: Tensor, b: Tensor) -> Tensor:
+    return a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1] + a[..., 2] * b[..., 2]
+
+
+def _norm(a: Tensor) -> Tensor:
+    return torch.sqrt(_dot(a, a))
+
+
+def _cross(a: Tensor, b: Tensor) -> Tensor:
+    a, b = torch.broadcast_tensors(a, b)
+    ax, ay, az = a.unbind(-1)
+    bx, by, bz = b.unbind(-1)
+    return torch.stack([ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx], -1)
+
+
+def _rotate(q: Tensor, v: Tensor) -> Tensor:
+    """``quat_rotate`` (v + w t + u x t, t = 2 u x v) in elementwise ops."""
+    w, u = q[..., :1], q[..., 1:]
+    t = 2.0 * _cross(u, v)
+    return v + w * t + _cross(u, t)
+
+
+def _rotate_inv(q: Tensor, v: Tensor) -> Tensor:
+    return _rotate(torch.cat([q[..., :1], -q[..., 1:]], -1), v)
+
+
+def _columns_to_quat(c0: Tensor, c1: Tensor, c2: Tensor) -> Tensor:
+    """Quaternion (w >= 0) of the rotation matrix with columns c0, c1, c2: ``matrix_to_quat``'s
+    Shepperd method (the largest of the four diagonal combinations) in elementwise ops."""
+    m00, m10, m20 = c0.unbind(-1)
+    m01, m11, m21 = c1.unbind(-1)
+    m02, m12, m22 = c2.unbind(-1)
+    cands = torch.stack((1 + m00 + m11 + m22, 1 + m00 - m11 - m22, 1 - m00 + m11 - m22, 1 - m00 - m11 + m22), -1)
+    r = torch.sqrt(cands.clamp_min(1e-12))
+    r0, r1, r2, r3 = r.unbind(-1)
+    all_q = torch.stack((
+        torch.stack((r0 * r0, m21 - m12, m02 - m20, m10 - m01), -1),
+        torch.stack((m21 - m12, r1 * r1, m10 + m01, m02 + m20), -1),
+        torch.stack((m02 - m20, m10 + m01, r2 * r2, m21 + m12), -1),
+        torch.stack((m10 - m01, m02 + m20, m21 + m12, r3 * r3), -1),
+    ), -2) / (2.0 * r).unsqueeze(-1)  # (..., candidate, wxyz)
+    best = cands.argmax(dim=-1, keepdim=True)
+    q = torch.gather(all_q, -2, best.unsqueeze(-1).expand(*best.shape[:-1], 1, 4)).squeeze(-2)
+    w, x, y, z = q.unbind(-1)
+    q = q / torch.sqrt(w * w + x * x + y * y + z * z).clamp_min(1e-12).unsqueeze(-1)
+    return torch.where(q[..., :1] < 0, -q, q)
 
 
 def free_joint_state(state: WorldState, qpos: slice, qvel: slice) -> tuple[Tensor, Tensor]:
@@ -380,7 +643,7 @@ def free_joint_state(state: WorldState, qpos: slice, qvel: slice) -> tuple[Tenso
     both world frame (MuJoCo stores the angular velocity in the body frame)."""
     q = state.qpos[:, qpos].to(torch.float64)
     v = state.qvel[:, qvel].to(torch.float64)
-    return q, torch.cat([v[:, :3], quat_rotate(q[:, 3:7], v[:, 3:])], -1)
+    return q, torch.cat([v[:, :3], _rotate(q[:, 3:7], v[:, 3:])], -1)
 
 
 def scripted_actions(players: list[ScriptedPlayer], state: WorldState, ball_target: Tensor,

@@ -52,9 +52,9 @@ from lma_core.sim.events import MACHINE, REASONS, Rally
 from lma_core.sim.observations import OpponentHistory, opponent_obs, proprio_obs, task_obs
 from lma_core.sim.pd import action_scale_vector
 from lma_core.sim.rewards import StyleReward, combine, match_reward, racket_normal_z, task_reward
+from lma_core.sim.scripted import ScriptedPlayer
 from lma_core.sim.sport import SportPreset, load_sport
 from lma_core.sim.terminations import advance_clocks, check_ball, check_falls, due_relaunch, outcome, player_fell
-from lma_core.skeleton.rotations import quat_rotate_inv
 
 Mode = Literal["task", "rally", "match"]
 KINEMATIC_ACTION_DIM = 13
@@ -340,9 +340,7 @@ class SportVecEnv:
         qpos, qvel = st.qpos.clone(), st.qvel.clone()
         a = actions.to(qpos)
         for q, pl in enumerate(self.index.players):
-            qpos[:, pl.qpos] = a[:, q, :7]
-            local_w = quat_rotate_inv(a[:, q, 3:7], a[:, q, 10:13])
-            qvel[:, pl.qvel] = torch.cat([a[:, q, 7:10], local_w], -1)
+            qpos[:, pl.qpos], qvel[:, pl.qvel] = ScriptedPlayer.to_qpos_qvel(a[:, q])
         self.backend.write_state(torch.arange(self.num_worlds), qpos, qvel)
 
 
