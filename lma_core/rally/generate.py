@@ -12,6 +12,7 @@ next racket hit is the planned shot, and the first landing after it is where the
 from __future__ import annotations
 
 import dataclasses
+import functools
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -24,13 +25,12 @@ from lma_core.config.loader import load_preset, resolve_preset_path, to_dict
 from lma_core.errors import ConfigError, SimulationError
 from lma_core.rally.bench import BenchConfig
 from lma_core.rally.format import Events, Rally, Shots
-from lma_core.rally.kinematic_body import KinematicBodyConfig, pose_body, racket_from_hand
+from lma_core.rally.kinematic_body import KinematicBodyConfig, pose_body, racket_from_hand, standing_height
 from lma_core.rally.players import Player, ScriptedRacketPlayer, file_sha256, load_player
 from lma_core.rally.rally_env import RallyEnv, StepInfo, VecRallyEnv, supports
 from lma_core.rally.shots import ShotPlan, check_plan, parse_shots, plan_from
 from lma_core.sim.ball import predict_landing
 from lma_core.sim.events import REASONS
-from lma_core.sim.humanoid import rest_pelvis_height
 from lma_core.sim.sport import SportPreset, load_sport
 from lma_core.skeleton.fk import dof_to_local_quat, forward_kinematics_np
 from lma_core.skeleton.smpl import BODY_NAMES, NEUTRAL_OFFSETS_ZUP_BODY
@@ -93,6 +93,7 @@ def load_rally_config(preset: str | Path | None = None, overrides: list[str] | N
     return load_preset(preset or "rally", RallyConfig, overrides)
 
 
+@functools.lru_cache(maxsize=1)
 def _software() -> dict[str, str]:
     import importlib.metadata as md
 
@@ -325,7 +326,7 @@ def _assemble(rec: _Recorder, sp: SportPreset, cfg: RallyConfig, pls: list[Playe
     T = fr["ball_pos"].shape[0]
     fps = 1.0 / rec.env.dt
     offsets = np.repeat(NEUTRAL_OFFSETS_ZUP_BODY[None], 2, axis=0).copy()
-    height = rest_pelvis_height(NEUTRAL_OFFSETS_ZUP_BODY, sp.humanoid.start_clearance)
+    height = standing_height(NEUTRAL_OFFSETS_ZUP_BODY, sp.humanoid.start_clearance)
     offsets[:, 0] = (0.0, 0.0, height)
     if rec.kinematic:
         kb = dataclasses.replace(cfg.kinematic_body, clearance=sp.humanoid.start_clearance)
@@ -360,7 +361,7 @@ def _assemble(rec: _Recorder, sp: SportPreset, cfg: RallyConfig, pls: list[Playe
     meta = {
         "sport": sp.sport, "sport_preset": sport, "mode": mode, "preset": preset,
         "method": method or player_meta[0]["method"], "seed": seed, "fps": fps,
-        "players": player_meta, "software": _software(), "scene": to_dict(sp.scene),
+        "players": player_meta, "software": dict(_software()), "scene": to_dict(sp.scene),
         "body": "kinematic" if rec.kinematic else "simulated", "unstable_resets": unstable,
         "notes": "Scripted players drive free rackets; their bodies are posed kinematically around "
                  "the racket (no physics)." if rec.kinematic else "",

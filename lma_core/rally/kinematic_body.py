@@ -27,9 +27,40 @@ from lma_core.skeleton.fk import forward_kinematics, rest_joint_positions
 from lma_core.skeleton.rotations import (
     quat_about_axis, quat_conj, quat_mul, quat_normalize, quat_rotate,
 )
-from lma_core.skeleton.smpl import BODY_NAMES
+from lma_core.skeleton.smpl import BODY_NAMES, BODY_PARENTS
 
 _J = {n: i for i, n in enumerate(BODY_NAMES)}
+_HEIGHTS: dict[tuple[bytes, float], float] = {}
+
+
+def standing_height(offsets: np.ndarray, clearance: float) -> float:
+    """:func:`~lma_core.sim.humanoid.rest_pelvis_height`, memoised (a few ms per call, same bones every rally)."""
+    key = (np.ascontiguousarray(offsets, dtype=np.float64).tobytes(), float(clearance))
+    if key not in _HEIGHTS:
+        _HEIGHTS[key] = rest_pelvis_height(offsets, clearance)
+    return _HEIGHTS[key]
+
+
+def fk_joints(local: torch.Tensor, root: torch.Tensor, off: torch.Tensor, *joints: str) -> tuple[dict, dict]:
+    """World positions and rotations ``{joint index: (T, 3) / (T, 4)}`` of ``joints`` and their
+    ancestors only: the same operations as :func:`~lma_core.skeleton.fk.forward_kinematics` (so the
+    same values bit for bit) without the rest of the tree."""
+    need: set[int] = set()
+    for name in joints:
+        j = _J[name]
+        while j >= 0 and j not in need:
+            need.add(j)
+            j = BODY_PARENTS[j]
+    pos: dict[int, torch.Tensor] = {}
+    glob: dict[int, torch.Tensor] = {}
+    for j in sorted(need):
+        p = BODY_PARENTS[j]
+        if p < 0:
+            glob[j], pos[j] = local[..., j, :], root
+        else:
+            glob[j] = quat_mul(glob[p], local[..., j, :])
+            pos[j] = pos[p] + quat_rotate(glob[p], off[..., j, :])
+    return pos, glob
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -195,7 +226,7 @@ def pose_body(racket_pos: np.ndarray, racket_quat: np.ndarray, ball_pos: np.ndar
     q_hand = quat_mul(rq, quat_conj(_t(rquat)).expand(T, 4))
     wrist_target = rp - head_distance * quat_rotate(q_hand, _t(u).expand(T, 3))
 
-    standing = rest_pelvis_height(offsets, cfg.clearance)
+    standing = standing_height(offsets, cfg.clearance)
     crouch = np.clip(cfg.crouch + cfg.low_ball_crouch * np.maximum(cfg.low_ball_height - racket_pos[:, 2], 0.0),
                      0.0, cfg.max_crouch)
     root = racket_pos - cfg.racket_forward * fwd + cfg.racket_right * left
@@ -219,8 +250,8 @@ def pose_body(racket_pos: np.ndarray, racket_quat: np.ndarray, ball_pos: np.ndar
         twist = np.clip(cfg.twist_gain * bearing, -cfg.max_twist, cfg.max_twist)
         for name in ("Torso", "Spine", "Chest"):
             local[:, _J[name]] = quat_mul(quat_about_axis(_t(twist / 3), 2), quat_about_axis(_t(lean / 3), 1))
-        pos, glob = forward_kinematics(local, _t(root), off)
-        to_t = (wrist_target - pos[:, arm[0]]).numpy()
+        pos, _ = fk_joints(local, _t(root), off, "R_Shoulder")
+        to_t = (wrist_target - pos[arm[0]]).numpy()
         dist = np.linalg.norm(to_t, axis=1, keepdims=True)
         shift = np.maximum(dist - reach, 0.0) * to_t / np.maximum(dist, 1e-9)
         if not shift.any():
@@ -232,14 +263,14 @@ def pose_body(racket_pos: np.ndarray, racket_quat: np.ndarray, ball_pos: np.ndar
         root[:, 2] = np.maximum(z, lowest)
         lean = np.clip(lean + (root[:, 2] - z) / torso, cfg.lean, cfg.max_lean)
         root[:, 0] = facing * np.minimum(facing * root[:, 0], -net_distance)
-    pos, glob = forward_kinematics(local, _t(root), off)
+    pos, glob = fk_joints(local, _t(root), off, "R_Shoulder")
 
     # right arm: IK to the wrist target, then the hand takes the racket's orientation
     pole_arm = _t((-0.3 * fwd - 0.6 * left + np.array([0.0, 0.0, -1.0]))).expand(T, 3)
-    la, lb = two_bone_ik(pos[:, arm[0]], glob[:, _J["R_Thorax"]], off[arm[1]], off[arm[2]], wrist_target, pole_arm)
+    la, lb = two_bone_ik(pos[arm[0]], glob[_J["R_Thorax"]], off[arm[1]], off[arm[2]], wrist_target, pole_arm)
     local[:, arm[0]], local[:, arm[1]] = la, lb
-    pos, glob = forward_kinematics(local, _t(root), off)
-    local[:, arm[2]] = quat_mul(quat_conj(glob[:, arm[1]]), q_hand)
+    pos, glob = fk_joints(local, _t(root), off, "R_Elbow", "L_Hip", "R_Hip")
+    local[:, arm[2]] = quat_mul(quat_conj(glob[arm[1]]), q_hand)
     # left arm relaxed: forearm bent forward for balance
     local[:, _J["L_Shoulder"]] = quat_about_axis(torch.full((T,), -1.1, dtype=torch.float64), 0)
     local[:, _J["L_Elbow"]] = quat_about_axis(torch.full((T,), -1.2, dtype=torch.float64), 2)
@@ -254,15 +285,15 @@ def pose_body(racket_pos: np.ndarray, racket_quat: np.ndarray, ball_pos: np.ndar
     pole_leg = _t(fwd).expand(T, 3)
     for s, (hip, knee, ankle) in enumerate((("L_Hip", "L_Knee", "L_Ankle"), ("R_Hip", "R_Knee", "R_Ankle"))):
         target = _t(np.concatenate((feet[:, s], (ankle_z[s] + lift[:, s])[:, None]), axis=1))
-        la, lb = two_bone_ik(pos[:, _J[hip]], glob[:, 0], off[_J[knee]], off[_J[ankle]], target, pole_leg)
+        la, lb = two_bone_ik(pos[_J[hip]], glob[0], off[_J[knee]], off[_J[ankle]], target, pole_leg)
         local[:, _J[hip]], local[:, _J[knee]] = la, lb
-    pos, glob = forward_kinematics(local, _t(root), off)
+    pos, glob = fk_joints(local, _t(root), off, "L_Knee", "R_Knee")
     for ankle in ("L_Ankle", "R_Ankle"):
-        local[:, _J[ankle]] = quat_mul(quat_conj(glob[:, _J[ankle] - 1]), q_yaw)
+        local[:, _J[ankle]] = quat_mul(quat_conj(glob[_J[ankle] - 1]), q_yaw)
 
     # head towards the ball, relative to the chest
-    pos, glob = forward_kinematics(local, _t(root), off)
-    to_ball = ball_pos[:, :2] - pos[:, _J["Head"], :2].numpy()
+    pos, _ = fk_joints(local, _t(root), off, "Head")
+    to_ball = ball_pos[:, :2] - pos[_J["Head"]][:, :2].numpy()
     ball_bearing = np.arctan2(to_ball @ left[:2], to_ball @ fwd[:2])
     head_turn = np.clip(cfg.head_gain * (ball_bearing - twist), -cfg.max_head_turn, cfg.max_head_turn)
     local[:, _J["Neck"]] = quat_about_axis(_t(head_turn / 2), 2)

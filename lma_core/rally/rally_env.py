@@ -32,7 +32,6 @@ from lma_core.errors import ConfigError
 from lma_core.sim.ball import court_from_preset, home_target, sample_ball_target, sample_launch
 from lma_core.sim.constants import BODY_NAMES, CONTACT_KINDS
 from lma_core.sim.events import BODY, FLOOR, MACHINE, NET, RACKET, REASON, SURFACE
-from lma_core.sim.observations import opponent_obs, proprio_obs, task_obs
 from lma_core.sim.pd import action_scale_vector
 from lma_core.sim.sport import SportPreset, load_sport
 
@@ -371,19 +370,23 @@ class RallyEnv:
     def observe(self) -> dict[str, Tensor]:
         """The observation dict of ``SportVecEnv`` (``s_t``, ``s_g``, ``s_mi``), ``(1, 2, dim)`` each."""
         s = self._s
-        ball_p = torch.tensor(s["ball_pos"]).view(1, 1, 3).expand(1, 2, 3)
-        ball_v = torch.tensor(s["ball_vel"]).view(1, 1, 3).expand(1, 2, 3)
         if self.kinematic:
-            root_p, root_q = torch.tensor([self._home_pos]), torch.tensor([self._home_quat])
-            s_t = torch.zeros(1, 2, 0)
+            root_p, root_q = np.array([self._home_pos], np.float32), np.array([self._home_quat], np.float32)
+            s_t = np.zeros((1, 2, 0), np.float32)
+            c, sn = _yaw_frame(root_q)
         else:
             bp, bq = s["body_pos32"], s["body_quat32"]
             root_p, root_q = bp[:, :, 0], bq[:, :, 0]
-            s_t = proprio_obs(bp, bq, s["body_linvel32"], s["body_angvel32"])
-        s_g = task_obs(root_p, root_q, ball_p, ball_v, torch.tensor([s["racket_pos"]]), torch.tensor([self.self_target]),
-                       self.ball_target)
-        hist = torch.tensor([[list(h) for h in self.history]]).view(1, 2, -1, 6)
-        return {"s_t": s_t, "s_g": s_g, "s_mi": opponent_obs(root_p, root_q, hist)}
+            c, sn = _yaw_frame(root_q)
+            s_t = _proprio(bp, bq, s["body_linvel32"], s["body_angvel32"], c, sn)
+        ball_p = np.array(s["ball_pos"], np.float32)
+        pts = np.stack([ball_p - root_p, np.broadcast_to(np.array(s["ball_vel"], np.float32), root_p.shape),
+                        np.array([s["racket_pos"]], np.float32) - root_p, np.array([self.self_target], np.float32) - root_p,
+                        self.ball_target.numpy() - root_p], axis=-2)
+        hist = np.array([[list(h) for h in self.history]], np.float32)
+        opp = hist.reshape(1, 2, -1, 3) - root_p[:, :, None]
+        return {"s_t": torch.from_numpy(s_t), "s_g": torch.from_numpy(_unyaw(pts, c, sn).reshape(1, 2, -1)),
+                "s_mi": torch.from_numpy(_unyaw(opp, c, sn).reshape(1, 2, -1))}
 
     def close(self) -> None:
         """Release the backend."""
@@ -402,7 +405,7 @@ class RallyEnv:
         }
         if not self.kinematic:
             for k in ("body_pos", "body_quat", "body_linvel", "body_angvel"):
-                s[k + "32"] = torch.from_numpy(b[k].astype(np.float32))
+                s[k + "32"] = b[k].astype(np.float32)
             s["body_z"] = s["body_pos32"][0, :, :, 2].tolist()
             s["root_pos"] = s["body_pos32"][0, :, 0].tolist()
             s["nonfoot"] = b["nonfoot_floor_contact"][0].tolist()
@@ -476,6 +479,45 @@ class RallyEnv:
         for q, pl in enumerate(self.index.players):
             qpos[0, pl.qpos], qvel[0, pl.qvel] = racket_qpos_qvel1(a[q])
         self.backend.write_state(_WORLD0, qpos, qvel)
+
+
+# Observations (lma_core.sim.observations) in numpy float32, one elementwise operation per torch op
+# in the same order; the quaternion norm (a reduction) and the square root (torch's CPU sqrt is not
+# correctly rounded) are torch's own calls on the same shapes.
+
+def _yaw_frame(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    hx = 1 - 2 * (y * y + z * z)
+    hy = 2 * (x * y + w * z)
+    norm = np.maximum(torch.sqrt(torch.from_numpy(hx * hx + hy * hy)).numpy(), np.float32(1e-9))  # torch's sqrt: not IEEE on CPU
+    return hx / norm, hy / norm
+
+
+def _unyaw(v: np.ndarray, c: np.ndarray, s: np.ndarray) -> np.ndarray:
+    c, s = c[..., None], s[..., None]
+    x, y = v[..., 0], v[..., 1]
+    return np.stack([c * x + s * y, c * y - s * x, v[..., 2]], axis=-1)
+
+
+def _proprio(body_pos: np.ndarray, body_quat: np.ndarray, linvel: np.ndarray, angvel: np.ndarray,
+             c: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """``proprio_obs`` (columns 0 and 2 of ``quat_to_matrix``, the 6D rotation it keeps)."""
+    qt = torch.from_numpy(body_quat)
+    q = body_quat / qt.norm(dim=-1, keepdim=True).clamp_min(1e-12).numpy()
+    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    xx, yy, zz = x * x, y * y, z * z
+    xy, xz, yz, wx, wy, wz = x * y, x * z, y * z, w * x, w * y, w * z
+    col0 = np.stack([1 - 2 * (yy + zz), 2 * (xy + wz), 2 * (xz - wy)], axis=-1)
+    col2 = np.stack([2 * (xz + wy), 2 * (yz - wx), 1 - 2 * (xx + yy)], axis=-1)
+    root = body_pos[..., 0, :]
+    nb = body_pos.shape[-2]
+    vecs = np.concatenate([body_pos[..., 1:, :] - root[..., None, :], col0, col2, linvel, angvel], axis=-2)
+    local = _unyaw(vecs, c, s)
+    lead = body_pos.shape[:-2]
+    rot = np.concatenate([local[..., nb - 1:2 * nb - 1, :], local[..., 2 * nb - 1:3 * nb - 1, :]], axis=-1)
+    return np.concatenate([root[..., 2:3], local[..., :nb - 1, :].reshape(*lead, -1), rot.reshape(*lead, -1),
+                           local[..., 3 * nb - 1:4 * nb - 1, :].reshape(*lead, -1),
+                           local[..., 4 * nb - 1:, :].reshape(*lead, -1)], axis=-1)
 
 
 def supports(preset: SportPreset) -> bool:

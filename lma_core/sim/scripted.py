@@ -44,11 +44,12 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 from torch import Tensor
 
 from lma_core.sim.backend import WorldState, contact_kind
-from lma_core.sim.ball import Court, aim, court_from_preset, landing_time, side_sign
+from lma_core.sim.ball import Court, aim, court_from_preset, side_sign
 from lma_core.sim.config import ContactConfig
 from lma_core.sim.scene import SceneIndex
 from lma_core.sim.sport import SportPreset
@@ -171,7 +172,8 @@ class ScriptedPlayer:
         """
         c, cfg, g = self.court, self.cfg, self.court.gravity
         toward = ball_vel[:, 0] * self.s > 0
-        t1 = landing_time(c, ball_pos, ball_vel)
+        vz0 = ball_vel[:, 2] - c.vz_lag  # ball.landing_time, with a correctly rounded sqrt
+        t1 = ((vz0 + _sqrt((vz0 * vz0 + 2 * g * (ball_pos[:, 2] - c.land_z)).clamp_min(0))) / g).clamp_min(0)
         land = ball_pos + ball_vel * t1.unsqueeze(-1)
         land[:, 2] = c.land_z
         # on a table the ball bounces only on the table; on a court the ground is everywhere, and
@@ -197,7 +199,7 @@ class ScriptedPlayer:
         zh = c.surface_z + cfg.hit_height
         vz_path = v0[:, 2] - c.vz_lag  # the simulated parabola lags the ball's own velocity
         disc = vz_path ** 2 + 2 * g * (p0[:, 2] - zh)
-        tz = (vz_path + torch.sqrt(disc.clamp_min(0))) / g
+        tz = (vz_path + _sqrt(disc.clamp_min(0))) / g
         tz = torch.where(disc >= 0, tz, torch.zeros_like(tz))
         # a crossing up to ``follow_time`` ago still counts: the touch may straddle the step
         # boundary, and the racket must stay on its line until the ball has left it
@@ -244,7 +246,7 @@ class ScriptedPlayer:
             vz = v[..., 2] - c.vz_lag
             z_net = hp[..., 2] + vz * t_net - 0.5 * g * t_net ** 2
             clear = torch.where(t_net > 0, z_net - c.ball_radius - c.net_top, torch.full_like(z_net, -1.0))
-            t_land = (vz + torch.sqrt((vz ** 2 + 2 * g * (hp[..., 2] - c.land_z)).clamp_min(0))) / g
+            t_land = (vz + _sqrt((vz ** 2 + 2 * g * (hp[..., 2] - c.land_z)).clamp_min(0))) / g
             depth = -self.s * (hp[..., 0] + v[..., 0] * t_land)
             y = hp[..., 1] + v[..., 1] * t_land
             apex = hp[..., 2] + vz.clamp_min(0) ** 2 / (2 * g)
@@ -321,9 +323,11 @@ class ScriptedPlayer:
 
     # ---------------------------------------------------------------- scalar twin
 
-    def act_fast(self, state: WorldState, target: Tensor, index: SceneIndex) -> Tensor:
+    def act_fast(self, state: WorldState, target: Tensor, index: SceneIndex,
+                 dtype: torch.dtype = torch.float32) -> Tensor:
         """:meth:`act` computed world by world in Python floats: the same ``(N, 13)`` bit for bit
-        (as float32, what the env takes), about 30x faster for the one world of a rally.
+        (in float64; returned as ``dtype``, float32 being what the env takes), about 20x faster
+        for the one world of a rally.
 
         CPU state only, no ball drag (``fast_ok``). It keeps its own per-world memory: call either
         ``act`` or ``act_fast`` on one instance, not both.
@@ -347,7 +351,7 @@ class ScriptedPlayer:
             racket = (state.qpos[w, pl.qpos].tolist(), state.qvel[w, pl.qvel].tolist()) if follow else None
             out.append(self._act1(mem, bp[w], bv[w], ball_q[w][3:7], ball_v[w][3:6], contact[w], surf_x[w], cur[w], tg[w],
                                   racket))
-        return torch.tensor(out, dtype=torch.float32)
+        return torch.tensor(out, dtype=dtype)
 
     def _act1(self, mem: "_Memory", bp: list[float], bv: list[float], ball_quat: list[float], ball_w: list[float],
               contact: list[bool], surf_x: float, cur: list[float], target: list[float],
@@ -587,15 +591,23 @@ def face_quat(normal: Tensor) -> Tensor:
 
 # Elementwise vector algebra. The scripted player has a scalar twin (``act_fast``) that must
 # agree with it bit for bit; torch's reductions and fused kernels (``norm``, ``linalg.cross``,
-# ``sum``) use FMA and their own summation order, which plain Python floats cannot reproduce,
-# so the torch path sticks to one IEEE operation per op, in the order the twin uses.
+# ``sum``) use FMA and their own summation order, and its CPU ``sqrt`` is not correctly rounded
+# (about 1 % of results are off by one ulp), none of which plain Python floats reproduce; so the
+# torch path sticks to one IEEE operation per op, in the order the twin uses.
+
+def _sqrt(a: Tensor) -> Tensor:
+    """Correctly rounded square root (numpy's on CPU; CUDA's own sqrt is IEEE already)."""
+    if a.device.type != "cpu":
+        return torch.sqrt(a)
+    return torch.from_numpy(np.sqrt(a.detach().numpy()))
+
 
 def _dot(a: Tensor, b: Tensor) -> Tensor:
     return a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1] + a[..., 2] * b[..., 2]
 
 
 def _norm(a: Tensor) -> Tensor:
-    return torch.sqrt(_dot(a, a))
+    return _sqrt(_dot(a, a))
 
 
 def _cross(a: Tensor, b: Tensor) -> Tensor:
@@ -623,7 +635,7 @@ def _columns_to_quat(c0: Tensor, c1: Tensor, c2: Tensor) -> Tensor:
     m01, m11, m21 = c1.unbind(-1)
     m02, m12, m22 = c2.unbind(-1)
     cands = torch.stack((1 + m00 + m11 + m22, 1 + m00 - m11 - m22, 1 - m00 + m11 - m22, 1 - m00 - m11 + m22), -1)
-    r = torch.sqrt(cands.clamp_min(1e-12))
+    r = _sqrt(cands.clamp_min(1e-12))
     r0, r1, r2, r3 = r.unbind(-1)
     all_q = torch.stack((
         torch.stack((r0 * r0, m21 - m12, m02 - m20, m10 - m01), -1),
@@ -634,7 +646,7 @@ def _columns_to_quat(c0: Tensor, c1: Tensor, c2: Tensor) -> Tensor:
     best = cands.argmax(dim=-1, keepdim=True)
     q = torch.gather(all_q, -2, best.unsqueeze(-1).expand(*best.shape[:-1], 1, 4)).squeeze(-2)
     w, x, y, z = q.unbind(-1)
-    q = q / torch.sqrt(w * w + x * x + y * y + z * z).clamp_min(1e-12).unsqueeze(-1)
+    q = q / _sqrt(w * w + x * x + y * y + z * z).clamp_min(1e-12).unsqueeze(-1)
     return torch.where(q[..., :1] < 0, -q, q)
 
 
