@@ -113,3 +113,16 @@ def test_export_weights_drops_training_state(tmp_path):
     assert meta["env_steps"] == 9 and meta["exported_from"]["path"].endswith("ckpt.json")
     assert not any(k.startswith(("optim.", "rng.", "critic.", "value_norm.")) for k in t)
     assert torch.equal(t["actor.net.out.weight"], tensors["actor.net.out.weight"])
+
+
+def test_saved_files_follow_the_umask_not_mkstemps_0600(tmp_path):
+    import os
+    import stat
+
+    old = os.umask(0o022)
+    try:
+        ck.save_checkpoint(tmp_path / "c", {"w": torch.zeros(2)}, {"kind": "test"})
+    finally:
+        os.umask(old)
+    for name in ("c.json", "c.safetensors"):
+        assert stat.S_IMODE((tmp_path / name).stat().st_mode) == 0o644, name
