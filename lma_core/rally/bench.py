@@ -1,6 +1,18 @@
 """``lma bench rally``: how long a 10-second two-player rally takes to generate and to export.
 
-Measured: (1) the shipped default, scripted players (free rackets in the physics, bodies posed
+Every case is timed twice in the same run, in alternating repeats (best of each), so that a
+change in the load of a shared machine hits both alike:
+
+- ``generate_s``: the shipped fast path (one-world :class:`~lma_core.rally.rally_env.RallyEnv`,
+  the scripted players' scalar twin), and ``reference_s``: the batched ``SportVecEnv`` path with
+  the torch scripted players (``fast = false``), which gives the same rally bit for bit
+  (``identical``);
+- ``physics_ceiling_s``: the rally's own physics replayed on a fresh backend (every recorded
+  ``step`` / ``write_state`` / ``reset_worlds`` call: MuJoCo stepping, the ball's sub-stepping
+  and the backend's state gathering, no players, no episode logic), of which ``mujoco_s`` is
+  spent inside ``mj_step`` / ``mj_forward``.
+
+Cases: (1) the shipped default, scripted players (free rackets in the physics, bodies posed
 kinematically afterwards); (2) the trained-player loop with *random-weight* networks of the cpu
 and paper sizes (motion prior R and decoder pi_l, task policy pi_h, adjuster pi_LMA, sizes read
 from the training presets) driving two simulated humanoids, so policy inference and humanoid
@@ -11,9 +23,11 @@ from __future__ import annotations
 
 import os
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Callable
 
+import numpy as np
 import torch
 
 from lma_core.config.loader import PRESETS_DIR, read_toml
@@ -42,6 +56,69 @@ def _best(fn, repeats: int) -> tuple[float, Any]:
     return best, out
 
 
+@contextmanager
+def _recording():
+    """Record every physics call of the MuJoCo backends created meanwhile: ``[(backend, name, args)]``."""
+    from lma_core.sim.backend_mujoco import MujocoBackend
+
+    calls: list[tuple[Any, str, tuple]] = []
+    orig = {n: getattr(MujocoBackend, n) for n in ("step", "write_state", "reset_worlds")}
+
+    def wrap(name):
+        def f(self, *args):
+            calls.append((self, name, tuple(a.clone() if isinstance(a, torch.Tensor) else np.array(a, copy=True)
+                                            if isinstance(a, np.ndarray) else a for a in args)))
+            return orig[name](self, *args)
+        return f
+
+    for n in orig:
+        setattr(MujocoBackend, n, wrap(n))
+    try:
+        yield calls
+    finally:
+        for n, f in orig.items():
+            setattr(MujocoBackend, n, f)
+
+
+def physics_ceiling(calls: list[tuple[Any, str, tuple]], repeats: int) -> dict[str, Any]:
+    """Replay recorded physics calls on a fresh backend of the same scene: the time physics alone
+    takes (best of ``repeats``), the part inside MuJoCo, and whether the replay ended identically."""
+    import mujoco
+
+    from lma_core.sim.backend_mujoco import MujocoBackend
+
+    source = calls[0][0]
+    calls = [c for c in calls if c[0] is source]
+
+    def replay() -> Any:
+        be = MujocoBackend(source.scene, source.num_worlds, 1)
+        t = time.perf_counter()
+        for _, name, args in calls:
+            getattr(be, name)(*args)
+        be.close()
+        return time.perf_counter() - t, be
+
+    ceiling = min(replay()[0] for _ in range(repeats))
+    inside = [0.0]
+    orig = mujoco.mj_step, mujoco.mj_forward
+
+    def timed(fn):
+        def f(m, d):
+            t = time.perf_counter()
+            fn(m, d)
+            inside[0] += time.perf_counter() - t
+        return f
+
+    mujoco.mj_step, mujoco.mj_forward = timed(orig[0]), timed(orig[1])
+    try:
+        _, be = replay()
+    finally:
+        mujoco.mj_step, mujoco.mj_forward = orig
+    same = bool(np.array_equal(be.state().qpos.numpy(), source.state().qpos.numpy()))
+    return {"physics_ceiling_s": round(ceiling, 4), "mujoco_s": round(inside[0], 4), "replay_identical": same,
+            "physics_calls": len(calls)}
+
+
 def network_sizes(size: str, bench: BenchConfig) -> dict[str, tuple[int, ...]]:
     """Hidden layers of R, pi_l, pi_h (from presets/train) and pi_LMA for ``cpu`` or ``paper``."""
     tag = "cpu" if size == "cpu" else "full"
@@ -52,69 +129,126 @@ def network_sizes(size: str, bench: BenchConfig) -> dict[str, tuple[int, ...]]:
             "adjuster_pi_lma": bench.lma_hidden_cpu if size == "cpu" else bench.lma_hidden_paper}
 
 
-def _network_loop(size: str, seconds: float, threads: int, bench: BenchConfig) -> dict[str, Any]:
-    """Two humanoids for ``seconds`` with z = mu_R + pi_h, z' = z + eta pi_LMA, a = pi_l(s, z')."""
+def functional(mlp: Any) -> Callable[[torch.Tensor], torch.Tensor]:
+    """``mlp.forward`` as a chain of ``F.linear`` / activation calls on its own parameters: the
+    same kernels (so the same result bit for bit) without ``nn.Module``'s per-call dispatch,
+    which costs more than a batch-2 matrix product on small layers."""
+    import torch.nn.functional as F
+    from torch import nn
+
+    acts = {nn.SiLU: F.silu, nn.ReLU: F.relu, nn.Tanh: torch.tanh}
+    ops: list[Callable[[torch.Tensor], torch.Tensor]] = []
+    for m in [*mlp.body, mlp.out]:
+        if isinstance(m, nn.Linear):
+            ops.append(lambda x, w=m.weight, b=m.bias: F.linear(x, w, b))
+        elif isinstance(m, nn.ELU):
+            ops.append(lambda x, a=m.alpha: F.elu(x, a))
+        elif type(m) in acts:
+            ops.append(acts[type(m)])
+        else:
+            ops.append(m)
+
+    def forward(x: torch.Tensor) -> torch.Tensor:
+        for op in ops:
+            x = op(x)
+        return x
+    return forward
+
+
+def _network_loop(size: str, seconds: float, bench: BenchConfig, repeats: int) -> dict[str, Any]:
+    """Two humanoids for ``seconds`` with z = mu_R + pi_h, z' = z + eta pi_LMA, a = pi_l(s, z'):
+    fast (RallyEnv, functional networks) and reference (SportVecEnv, nn.Module calls) alternately."""
     from lma_core.models.mlp import MLP
-    from lma_core.sim.vec_env import SportVecEnv
+    from lma_core.rally.rally_env import RallyEnv, VecRallyEnv
 
     hid = network_sizes(size, bench)
-    env = SportVecEnv("table_tennis", num_worlds=1, num_players=2, mode="rally", seed=0, num_threads=threads)
-    obs = env.reset(seed=0)
+    probe = RallyEnv("table_tennis", seed=0)
+    obs = probe.reset(seed=0)
+    probe.close()
     s_dim, g_dim, m_dim = obs["s_t"].shape[-1], obs["s_g"].shape[-1], obs["s_mi"].shape[-1]
-    d_z, n_act = bench.latent_dim, env.action_dim
+    d_z, n_act = bench.latent_dim, probe.action_dim
     torch.manual_seed(0)
     nets = {"prior_R": MLP(s_dim, hid["prior_R"], d_z), "task_policy_pi_h": MLP(s_dim + g_dim, hid["task_policy_pi_h"], d_z),
             "adjuster_pi_lma": MLP(m_dim + d_z, hid["adjuster_pi_lma"], d_z),
             "decoder_pi_l": MLP(s_dim + d_z, hid["decoder_pi_l"], n_act)}
     params = {k: sum(p.numel() for p in v.parameters()) for k, v in nets.items()}
-    steps = int(round(seconds / env.dt))
-    infer = 0.0
-    t0 = time.perf_counter()
-    with torch.inference_mode():
-        for _ in range(steps):
-            t = time.perf_counter()
-            s, g, m = obs["s_t"], obs["s_g"], obs["s_mi"]  # (1, 2, dim): both players as one batch
-            z = nets["prior_R"](s) + nets["task_policy_pi_h"](torch.cat([s, g], -1))
-            z = z + bench.eta * nets["adjuster_pi_lma"](torch.cat([m, z], -1))
-            a = nets["decoder_pi_l"](torch.cat([s, z], -1)).clamp(-1, 1)
-            infer += time.perf_counter() - t
-            obs, *_ = env.step(a)
-    total = time.perf_counter() - t0
-    env.close()
-    return {"size": size, "hidden": {k: list(v) for k, v in hid.items()}, "parameters": params,
-            "steps": steps, "total_s": round(total, 4), "policy_inference_s": round(infer, 4),
-            "physics_and_env_s": round(total - infer, 4), "weights": "random (timing only)"}
+    fast_nets = {k: functional(v) for k, v in nets.items()}
+    steps = int(round(seconds / probe.dt))
+
+    def run(fast: bool, calls: list | None = None) -> dict[str, Any]:
+        net = fast_nets if fast else nets
+        env = (RallyEnv if fast else VecRallyEnv)("table_tennis", seed=0, players="humanoid")
+        infer = 0.0
+        t0 = time.perf_counter()
+        obs = env.reset(seed=0)
+        with torch.inference_mode():
+            for _ in range(steps):
+                t = time.perf_counter()
+                s, g, m = obs["s_t"], obs["s_g"], obs["s_mi"]  # (1, 2, dim): both players as one batch
+                z = net["prior_R"](s) + net["task_policy_pi_h"](torch.cat([s, g], -1))
+                z = z + bench.eta * net["adjuster_pi_lma"](torch.cat([m, z], -1))
+                a = net["decoder_pi_l"](torch.cat([s, z], -1)).clamp(-1, 1)
+                infer += time.perf_counter() - t
+                obs, _ = env.step(a)
+        total = time.perf_counter() - t0
+        qpos = env.backend.state().qpos.clone()
+        env.close()
+        return {"total": total, "infer": infer, "qpos": qpos}
+
+    fast = ref = None
+    for _ in range(repeats):
+        f, r = run(True), run(False)
+        fast = f if fast is None or f["total"] < fast["total"] else fast
+        ref = r if ref is None or r["total"] < ref["total"] else ref
+    with _recording() as calls:
+        run(True)
+    ceiling = physics_ceiling(calls, repeats)
+    return {"size": size, "hidden": {k: list(v) for k, v in hid.items()}, "parameters": params, "steps": steps,
+            "generate_s": round(fast["total"], 4), "policy_inference_s": round(fast["infer"], 4),
+            "env_and_physics_s": round(fast["total"] - fast["infer"], 4), **ceiling,
+            "reference_s": round(ref["total"], 4), "reference_policy_inference_s": round(ref["infer"], 4),
+            "speedup": round(ref["total"] / fast["total"], 2), "identical": bool(torch.equal(fast["qpos"], ref["qpos"])),
+            "real_time_factor": round(seconds / fast["total"], 2), "target_s": 0.5,
+            "meets_target": fast["total"] <= 0.5, "weights": "random (timing only)"}
 
 
-def run_bench(seconds: float = 10.0, threads: int = 2, repeats: int = 3, networks: bool = True) -> dict[str, Any]:
-    """The JSON document of ``lma bench rally``."""
+def run_bench(seconds: float = 10.0, threads: int = 1, repeats: int = 3, networks: bool = True) -> dict[str, Any]:
+    """The JSON document of ``lma bench rally`` (``threads``: torch intra-op threads)."""
     import tempfile
     from pathlib import Path
 
     from lma_core.rally.generate import generate_rally, load_rally_config
 
-    cfg = load_rally_config()
-    bench = cfg.bench
     prev_threads = torch.get_num_threads()
+    load = os.getloadavg()
     torch.set_num_threads(threads)
+    over = [f"torch_threads={threads}"]
     try:
-        generate_rally("table_tennis", seconds=1.0, seed=0)  # warm-up: imports, scene compile
-        parts: list[dict[str, float]] = []
-
-        def gen():
-            parts.append({})
-            return generate_rally("table_tennis", seconds=seconds, seed=0, overrides=[f"num_threads={threads}"],
-                                  timings=parts[-1])
-
-        t_gen, rally = _best(gen, repeats)
-        fastest = min(parts, key=lambda d: sum(d.values()))
+        for fast in ("true", "false"):  # warm-up: imports, scene compile, racket calibration
+            generate_rally("table_tennis", seconds=1.0, seed=0, overrides=over + [f"fast={fast}"])
+        best: dict[str, Any] = {}
+        for _ in range(repeats):
+            for fast in ("true", "false"):
+                parts: dict[str, float] = {}
+                t = time.perf_counter()
+                rally = generate_rally("table_tennis", seconds=seconds, seed=0, overrides=over + [f"fast={fast}"], timings=parts)
+                dt = time.perf_counter() - t
+                if fast not in best or dt < best[fast][0]:
+                    best[fast] = (dt, rally, parts)
+        (t_gen, rally, parts), (t_ref, ref, _) = best["true"], best["false"]
+        with _recording() as calls:
+            generate_rally("table_tennis", seconds=seconds, seed=0, overrides=over)
         s = rally.summary()
+        identical = all(np.array_equal(v, ref.arrays()[k]) for k, v in rally.arrays().items())
         out: dict[str, Any] = {
             "machine": {"torch_threads": threads, "cpu_count": os.cpu_count(),
-                        "load_average_1min": round(os.getloadavg()[0], 2)},
-            "scripted": {"seconds": seconds, "frames": rally.num_frames, "hits": s["hits"], "generate_s": round(t_gen, 4),
-                         "target_s": 0.5, "players": "scripted rackets + kinematic bodies (the shipped default)",
-                         "breakdown_s": {k: round(v, 4) for k, v in fastest.items()}},
+                        "load_average_1_5_15min": [round(x, 2) for x in load]},
+            "scripted": {"seconds": seconds, "frames": rally.num_frames, "hits": s["hits"],
+                         "players": "scripted rackets + kinematic bodies (the shipped default)",
+                         "generate_s": round(t_gen, 4), "breakdown_s": {k: round(v, 4) for k, v in parts.items()},
+                         **physics_ceiling(calls, repeats),
+                         "reference_s": round(t_ref, 4), "speedup": round(t_ref / t_gen, 2), "identical": identical,
+                         "real_time_factor": round(seconds / t_gen, 2), "target_s": 0.5, "meets_target": t_gen <= 0.5},
         }
         with tempfile.TemporaryDirectory() as tmp:
             d = Path(tmp)
@@ -127,9 +261,11 @@ def run_bench(seconds: float = 10.0, threads: int = 2, repeats: int = 3, network
             }
             out["export"] = {k: round(_best(f, repeats)[0], 4) for k, f in exports.items()}
             out["export"]["usd_target_s"] = 1.0
+            out["export"]["meets_target"] = out["export"]["usd_30fps_s"] <= 1.0
             out["export"]["usd_bytes"] = (d / "r.usd").stat().st_size
         if networks:
-            out["networks"] = [_network_loop(size, seconds, threads, bench) for size in ("cpu", "paper")]
+            out["networks"] = [_network_loop(size, seconds, load_rally_config().bench, repeats) for size in ("cpu", "paper")]
+        out["machine"]["load_average_after"] = [round(x, 2) for x in os.getloadavg()]
         return out
     finally:
         torch.set_num_threads(prev_threads)

@@ -368,25 +368,39 @@ class RallyEnv:
         return self._np["ball_pos"][0].tolist(), self._np["ball_vel"][0].tolist()
 
     def observe(self) -> dict[str, Tensor]:
-        """The observation dict of ``SportVecEnv`` (``s_t``, ``s_g``, ``s_mi``), ``(1, 2, dim)`` each."""
+        """The observation dict of ``SportVecEnv`` (``s_t``, ``s_g``, ``s_mi``), ``(1, 2, dim)`` each.
+
+        Every vector that ``lma_core.sim.observations`` turns into the heading frame goes into one
+        array, rotated at once: proprioception (``_proprio``), then s_g's five, then s_mi's.
+        """
         s = self._s
+        h = len(self.history[0])
+        nb = 0 if self.kinematic else s["body_pos32"].shape[-2]
+        n_prop = 0 if self.kinematic else 5 * nb - 1
+        v = np.empty((1, 2, n_prop + 5 + 2 * h, 3), np.float32)
         if self.kinematic:
             root_p, root_q = np.array([self._home_pos], np.float32), np.array([self._home_quat], np.float32)
-            s_t = np.zeros((1, 2, 0), np.float32)
-            c, sn = _yaw_frame(root_q)
         else:
             bp, bq = s["body_pos32"], s["body_quat32"]
             root_p, root_q = bp[:, :, 0], bq[:, :, 0]
-            c, sn = _yaw_frame(root_q)
-            s_t = _proprio(bp, bq, s["body_linvel32"], s["body_angvel32"], c, sn)
-        ball_p = np.array(s["ball_pos"], np.float32)
-        pts = np.stack([ball_p - root_p, np.broadcast_to(np.array(s["ball_vel"], np.float32), root_p.shape),
-                        np.array([s["racket_pos"]], np.float32) - root_p, np.array([self.self_target], np.float32) - root_p,
-                        self.ball_target.numpy() - root_p], axis=-2)
-        hist = np.array([[list(h) for h in self.history]], np.float32)
-        opp = hist.reshape(1, 2, -1, 3) - root_p[:, :, None]
-        return {"s_t": torch.from_numpy(s_t), "s_g": torch.from_numpy(_unyaw(pts, c, sn).reshape(1, 2, -1)),
-                "s_mi": torch.from_numpy(_unyaw(opp, c, sn).reshape(1, 2, -1))}
+            _proprio_vectors(v, bp, bq, s["body_linvel32"], s["body_angvel32"])
+        c, sn = _yaw_frame(root_q)
+        k = n_prop
+        v[:, :, k] = np.array(s["ball_pos"], np.float32) - root_p
+        v[:, :, k + 1] = np.array(s["ball_vel"], np.float32)
+        v[:, :, k + 2] = np.array([s["racket_pos"]], np.float32) - root_p
+        v[:, :, k + 3] = np.array([self.self_target], np.float32) - root_p
+        v[:, :, k + 4] = self.ball_target.numpy() - root_p
+        v[:, :, k + 5:] = np.array([[list(e) for e in self.history]], np.float32).reshape(1, 2, 2 * h, 3) - root_p[:, :, None]
+        local = _unyaw(v, c, sn)
+        if self.kinematic:
+            s_t = np.zeros((1, 2, 0), np.float32)
+        else:
+            rot = np.concatenate([local[:, :, nb - 1:2 * nb - 1], local[:, :, 2 * nb - 1:3 * nb - 1]], axis=-1)
+            s_t = np.concatenate([bp[:, :, 0, 2:3], local[:, :, :nb - 1].reshape(1, 2, -1), rot.reshape(1, 2, -1),
+                                  local[:, :, 3 * nb - 1:n_prop].reshape(1, 2, -1)], axis=-1)
+        return {"s_t": torch.from_numpy(s_t), "s_g": torch.from_numpy(local[:, :, k:k + 5].reshape(1, 2, -1)),
+                "s_mi": torch.from_numpy(local[:, :, k + 5:].reshape(1, 2, -1))}
 
     def close(self) -> None:
         """Release the backend."""
@@ -496,28 +510,28 @@ def _yaw_frame(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 def _unyaw(v: np.ndarray, c: np.ndarray, s: np.ndarray) -> np.ndarray:
     c, s = c[..., None], s[..., None]
     x, y = v[..., 0], v[..., 1]
-    return np.stack([c * x + s * y, c * y - s * x, v[..., 2]], axis=-1)
+    out = np.empty_like(v)
+    out[..., 0] = c * x + s * y
+    out[..., 1] = c * y - s * x
+    out[..., 2] = v[..., 2]
+    return out
 
 
-def _proprio(body_pos: np.ndarray, body_quat: np.ndarray, linvel: np.ndarray, angvel: np.ndarray,
-             c: np.ndarray, s: np.ndarray) -> np.ndarray:
-    """``proprio_obs`` (columns 0 and 2 of ``quat_to_matrix``, the 6D rotation it keeps)."""
-    qt = torch.from_numpy(body_quat)
-    q = body_quat / qt.norm(dim=-1, keepdim=True).clamp_min(1e-12).numpy()
+def _proprio_vectors(out: np.ndarray, body_pos: np.ndarray, body_quat: np.ndarray, linvel: np.ndarray,
+                     angvel: np.ndarray) -> None:
+    """The vectors ``proprio_obs`` rotates, into ``out[..., :5 nb - 1, :]``: bodies 1.. minus the
+    pelvis, columns 0 and 2 of ``quat_to_matrix`` (the 6D rotation), linear and angular velocities."""
+    nb = body_pos.shape[-2]
+    q = body_quat / torch.from_numpy(body_quat).norm(dim=-1, keepdim=True).clamp_min(1e-12).numpy()
     w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
     xx, yy, zz = x * x, y * y, z * z
     xy, xz, yz, wx, wy, wz = x * y, x * z, y * z, w * x, w * y, w * z
-    col0 = np.stack([1 - 2 * (yy + zz), 2 * (xy + wz), 2 * (xz - wy)], axis=-1)
-    col2 = np.stack([2 * (xz + wy), 2 * (yz - wx), 1 - 2 * (xx + yy)], axis=-1)
-    root = body_pos[..., 0, :]
-    nb = body_pos.shape[-2]
-    vecs = np.concatenate([body_pos[..., 1:, :] - root[..., None, :], col0, col2, linvel, angvel], axis=-2)
-    local = _unyaw(vecs, c, s)
-    lead = body_pos.shape[:-2]
-    rot = np.concatenate([local[..., nb - 1:2 * nb - 1, :], local[..., 2 * nb - 1:3 * nb - 1, :]], axis=-1)
-    return np.concatenate([root[..., 2:3], local[..., :nb - 1, :].reshape(*lead, -1), rot.reshape(*lead, -1),
-                           local[..., 3 * nb - 1:4 * nb - 1, :].reshape(*lead, -1),
-                           local[..., 4 * nb - 1:, :].reshape(*lead, -1)], axis=-1)
+    out[..., :nb - 1, :] = body_pos[..., 1:, :] - body_pos[..., :1, :]
+    c0, c2 = out[..., nb - 1:2 * nb - 1, :], out[..., 2 * nb - 1:3 * nb - 1, :]
+    c0[..., 0], c0[..., 1], c0[..., 2] = 1 - 2 * (yy + zz), 2 * (xy + wz), 2 * (xz - wy)
+    c2[..., 0], c2[..., 1], c2[..., 2] = 2 * (xz + wy), 2 * (yz - wx), 1 - 2 * (xx + yy)
+    out[..., 3 * nb - 1:4 * nb - 1, :] = linvel
+    out[..., 4 * nb - 1:5 * nb - 1, :] = angvel
 
 
 def supports(preset: SportPreset) -> bool:

@@ -430,33 +430,37 @@ class ScriptedPlayer:
         return -self.s * depth, y, target[2]
 
     def _return_velocity1(self, hit: tuple, v_in: tuple, target: tuple) -> tuple[float, float, float]:
-        """One world of :meth:`return_velocity` (``aim`` inlined, drag-free)."""
+        """One world of :meth:`return_velocity` (``aim`` inlined, drag-free; invariants hoisted,
+        every expression evaluated as the torch one is)."""
         c, cfg = self.court, self.cfg
         g = c.gravity
+        half_g, two_g, lag, radius, net_top = 0.5 * g, 2 * g, c.vz_lag, c.ball_radius, c.net_top
+        net_margin, half_length, half_width, max_apex, minus_s = cfg.net_margin, c.half_length, c.half_width, cfg.max_apex, -self.s
         hx, hy, hz = hit
+        ix, iy, iz = v_in
         e = self.racket_e
         gains = [(1 + e_alt) / (1 + e) for e_alt in (e - self.spread, e, e + self.spread)]
+        dx, dy, dz = target[0] - hx, target[1] - hy, c.land_z - hz
+        sign = (dx > 0) - (dx < 0)
+        minus_hx, two_g_h = -hx, two_g * (hz - c.land_z)
         best, best_worst = None, -math.inf
         for speed in cfg.return_speeds:
-            dx = target[0] - hx
-            vx = ((dx > 0) - (dx < 0)) * speed
+            vx = sign * speed
             t = _div(dx, vx)
-            nom = (vx, _div(target[1] - hy, t), _div(c.land_z - hz + 0.5 * g * t * t, t) + c.vz_lag)
-            dv = (nom[0] - v_in[0], nom[1] - v_in[1], nom[2] - v_in[2])
+            nom = (vx, _div(dy, t), _div(dz + half_g * t * t, t) + lag)
+            d0, d1, d2 = nom[0] - ix, nom[1] - iy, nom[2] - iz
             worst = math.inf
             for f in gains:
-                v0, v1, v2 = v_in[0] + dv[0] * f, v_in[1] + dv[1] * f, v_in[2] + dv[2] * f
-                t_net = -hx / (v0 if abs(v0) > 1e-6 else 1e-6)
-                wz = v2 - c.vz_lag
-                z_net = hz + wz * t_net - 0.5 * g * (t_net * t_net)
-                clear = z_net - c.ball_radius - c.net_top if t_net > 0 else -1.0
-                t_land = (wz + math.sqrt(max(wz * wz + 2 * g * (hz - c.land_z), 0.0))) / g
-                depth = -self.s * (hx + v0 * t_land)
+                v0, v1, v2 = ix + d0 * f, iy + d1 * f, iz + d2 * f
+                t_net = minus_hx / (v0 if abs(v0) > 1e-6 else 1e-6)
+                wz = v2 - lag
+                clear = hz + wz * t_net - half_g * (t_net * t_net) - radius - net_top if t_net > 0 else -1.0
+                t_land = (wz + math.sqrt(max(wz * wz + two_g_h, 0.0))) / g
+                depth = minus_s * (hx + v0 * t_land)
                 y = hy + v1 * t_land
                 up = max(wz, 0.0)
-                apex = hz + up * up / (2 * g)
-                worst = min(worst, clear - cfg.net_margin, depth, c.half_length - depth,
-                            c.half_width - abs(y), cfg.max_apex - apex)
+                worst = min(worst, clear - net_margin, depth, half_length - depth, half_width - abs(y),
+                            max_apex - (hz + up * up / two_g))
             if best is None or worst > best_worst:
                 best, best_worst = nom, worst
         return best

@@ -37,6 +37,16 @@ def test_same_seed_same_rally_bit_for_bit(rally, tmp_path):
     assert not np.array_equal(other.ball_pos, rally.ball_pos)
 
 
+def test_fast_path_is_the_batched_reference_bit_for_bit(rally, planned):
+    """The shipped path (RallyEnv + the scalar scripted players) and the batched one (SportVecEnv +
+    torch scripted players, ``fast = false``) give the same Rally, shot plan included."""
+    for fast, kwargs in ((rally, dict(seconds=2.5, seed=3)), (planned, dict(seed=1, shot_plan=PLAN))):
+        ref = generate_rally("table_tennis", overrides=["fast=false"], **kwargs)
+        for name, arr in fast.arrays().items():
+            assert np.array_equal(arr, ref.arrays()[name]), name
+        assert fast.meta == ref.meta
+
+
 def test_metadata_says_scripted_and_kinematic(rally):
     assert rally.num_frames == 76 and rally.fps == 30.0  # 2.5 s at 30 Hz, first frame included
     assert rally.meta["sport"] == "table_tennis" and rally.meta["seed"] == 3 and rally.meta["body"] == "kinematic"

@@ -5,7 +5,9 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from lma_core.rally.kinematic_body import KinematicBodyConfig, pose_body, quat_between, two_bone_ik
+from lma_core.rally.kinematic_body import KinematicBodyConfig, fk_joints, pose_body, quat_between, two_bone_ik
+from lma_core.skeleton.fk import forward_kinematics
+from lma_core.skeleton.rotations import quat_normalize
 from lma_core.sim.humanoid import body_geom_shapes
 from lma_core.skeleton.smpl import BODY_NAMES, NEUTRAL_OFFSETS_ZUP_BODY
 from tests.rally.synthetic import fk_np, quat_to_matrix_np
@@ -84,3 +86,16 @@ def test_body_holds_the_racket_and_keeps_feet_on_the_floor():
         ankle = out["body_pos"][:, [J["L_Ankle"], J["R_Ankle"]], :2]
         still = np.linalg.norm(np.diff(ankle, axis=0), axis=-1) < 1e-9
         assert still.mean() > 0.5
+
+
+def test_fk_joints_is_forward_kinematics_on_the_chain():
+    """The partial FK pose_body uses gives exactly the full tree's values for the joints it returns."""
+    g = torch.Generator().manual_seed(3)
+    local = quat_normalize(torch.randn(40, 24, 4, generator=g, dtype=torch.float64))
+    root = torch.randn(40, 3, generator=g, dtype=torch.float64)
+    off = torch.from_numpy(NEUTRAL_OFFSETS_ZUP_BODY)
+    full_p, full_q = forward_kinematics(local, root, off)
+    pos, glob = fk_joints(local, root, off, "R_Elbow", "L_Knee", "Head")
+    assert set(pos) == {0, 1, 2, 9, 10, 11, 12, 13, 19, 20, 21}  # the three chains and nothing else
+    for j in pos:
+        assert torch.equal(pos[j], full_p[:, j]) and torch.equal(glob[j], full_q[:, j]), BODY_NAMES[j]

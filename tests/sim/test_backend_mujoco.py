@@ -280,3 +280,24 @@ def test_ball_on_the_racket_face_centre_is_a_hit_not_a_fault(sport):
         assert not flags[:, contact_kind("body_0")].any(), side
         be.reset_worlds(torch.arange(1))
     be.close()
+
+
+def test_numpy_write_state_and_numpy_state_share_the_tensor_path(tt2):
+    """write_state with numpy arrays is write_state with tensors; numpy_state() views state()'s buffers."""
+    a, b = MujocoBackend(tt2, 2, 1), MujocoBackend(tt2, 2, 1)
+    st = a.state()
+    qpos, qvel = st.qpos.clone(), st.qvel.clone()
+    qvel += 0.3 * torch.randn(qvel.shape, generator=torch.Generator().manual_seed(0), dtype=torch.float64)
+    a.write_state(torch.tensor([1]), qpos[1:], qvel[1:])
+    b.write_state(np.array([1]), qpos[1:].numpy(), qvel[1:].numpy())
+    ctrl = torch.zeros(2, 2, 69, dtype=torch.float64)
+    for _ in range(3):
+        a.step(ctrl)
+        b.step(ctrl)
+    for name in ("qpos", "qvel", "body_pos", "body_linvel", "body_angvel", "racket_linvel", "ball_vel"):
+        assert torch.equal(getattr(a.state(), name), getattr(b.state(), name)), name
+    arrays = b.numpy_state()
+    assert np.shares_memory(arrays["qpos"], b.state().qpos.numpy())
+    assert np.shares_memory(arrays["body_linvel"], b.state().body_linvel.numpy())
+    a.close()
+    b.close()

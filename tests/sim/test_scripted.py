@@ -145,3 +145,67 @@ def test_scripted_table_tennis_rally_reaches_20_hits():
 def test_scripted_tennis_rally_reaches_20_hits():
     hits = _rally("tennis", 4, 1200)
     assert (hits >= 20).all(), hits
+
+
+def _random_state(pre, index, n: int, gen: torch.Generator):
+    """Arbitrary ball, spin, racket and contact states (not only the ones a rally visits)."""
+    from lma_core.sim.backend import CONTACT_KINDS, WorldState
+
+    f = torch.float64
+    half = pre.scene.length / 2
+
+    def unit(*shape):
+        return torch.nn.functional.normalize(torch.randn(*shape, generator=gen, dtype=f), dim=-1)
+
+    def u(lo, hi):
+        return lo + (hi - lo) * torch.rand(n, generator=gen, dtype=f)
+
+    nq = max(index.ball_qpos.stop, *(p.qpos.stop for p in index.players))
+    nv = max(index.ball_qvel.stop, *(p.qvel.stop for p in index.players))
+    qpos, qvel = torch.zeros(n, nq, dtype=f), torch.zeros(n, nv, dtype=f)
+    bp = torch.stack([u(-1.5 * half, 1.5 * half), u(-1.5, 1.5), u(pre.scene.surface_height, pre.scene.surface_height + 1.5)], -1)
+    bv = torch.stack([u(-8, 8), u(-2, 2), u(-5, 5)], -1) * (1.0 if pre.sport == "table_tennis" else 4.0)
+    qpos[:, index.ball_qpos] = torch.cat([bp, unit(n, 4)], -1)
+    qvel[:, index.ball_qvel] = torch.cat([bv, 30 * torch.randn(n, 3, generator=gen, dtype=f)], -1)
+    rp = torch.stack([bp + 0.3 * torch.randn(n, 3, generator=gen, dtype=f) for _ in index.players], 1)
+    for k, pl in enumerate(index.players):
+        qpos[:, pl.qpos] = torch.cat([rp[:, k], unit(n, 4)], -1)
+        qvel[:, pl.qvel] = 3 * torch.randn(n, 6, generator=gen, dtype=f)
+    kinds = len(CONTACT_KINDS)
+    none = torch.zeros(n, 0)
+    return WorldState(qpos=qpos, qvel=qvel, body_pos=none, body_quat=none, body_linvel=none, body_angvel=none,
+                      racket_pos=rp, racket_quat=torch.zeros(n, 2, 4, dtype=f), racket_linvel=torch.zeros(n, 2, 3, dtype=f),
+                      ball_pos=bp, ball_vel=bv, ball_contact=torch.rand(n, kinds, generator=gen) < 0.15,
+                      ball_contact_pos=torch.randn(n, kinds, 3, generator=gen, dtype=f),
+                      ball_contact_substep=torch.zeros(n, kinds, dtype=torch.long),
+                      nonfoot_floor_contact=torch.zeros(n, 2, dtype=torch.bool), time=torch.zeros(n, dtype=f),
+                      unstable=torch.zeros(n, dtype=torch.bool))
+
+
+@pytest.mark.parametrize("sport", ["table_tennis", "tennis"])
+def test_act_fast_is_act_bit_for_bit(sport):
+    """The scalar twin equals the batched torch player in float64 over thousands of arbitrary states
+    (memory carried across steps: bounces, kept plans, follow-through). With torch's own CPU sqrt
+    (not correctly rounded) in the torch path, about 8 % of these differ."""
+    pre = load_sport(sport)
+    index = build_scene(pre, 2, players="kinematic_racket", with_ball=True).index
+    gen = torch.Generator().manual_seed(1)
+    ref, fast = [ScriptedPlayer(pre, 0), ScriptedPlayer(pre, 1)], [ScriptedPlayer(pre, 0), ScriptedPlayer(pre, 1)]
+    for _ in range(12):
+        st = _random_state(pre, index, 200, gen)
+        target = torch.stack([torch.rand(200, generator=gen) * 4 - 2, torch.rand(200, generator=gen) * 2 - 1,
+                              torch.full((200,), pre.scene.surface_height)], -1)
+        for a, b in zip(ref, fast):
+            want, got = a.act(st, target, index), b.act_fast(st, target, index, torch.float64)
+            assert torch.equal(want, got), (want - got).abs().max()
+    assert any(m.follow for m in fast[0]._memory) and any(m.bounced for p in fast for m in p._memory)
+
+
+def test_racket_write_twin():
+    from lma_core.sim.scripted import racket_qpos_qvel1
+
+    a = torch.randn(50, 13, dtype=torch.float64)
+    q, v = ScriptedPlayer.to_qpos_qvel(a)
+    for k in range(50):
+        q1, v1 = racket_qpos_qvel1(a[k].tolist())
+        assert q1 == q[k].tolist() and v1 == v[k].tolist()
