@@ -89,7 +89,7 @@ class _ProgressBar:
 
 def bench_rally(
     seconds: float = typer.Option(10.0, help="Rally length to time (s)."),
-    threads: int = typer.Option(1, help="torch and MuJoCo threads: 1 is fastest for one world and batch-2 inference on a shared 2-core machine (2 threads contend)."),
+    threads: int = typer.Option(1, help="torch intra-op threads for the networks (MuJoCo steps the one world on one thread): 1 is fastest for batch-2 inference on a shared 2-core machine (2 threads contend)."),
     repeats: int = typer.Option(3, help="Timed repeats (the best is reported, after one warm-up)."),
     networks: bool = typer.Option(True, help="Also time random-weight policy networks (cpu and paper sizes) driving two simulated humanoids."),
     as_json: bool = typer.Option(True, "--json/--no-json", help="JSON output (always on; kept for symmetry with other benches)."),

@@ -1,8 +1,12 @@
 """Generate a Rally: two players in one simulated world, recorded at the 30 Hz control rate.
 
-    players (scripted or trained) -> SportVecEnv (1 world, 2 players) -> per-frame record
+    players (scripted or trained) -> RallyEnv (1 world, 2 players) -> per-frame record
     -> events + shot-plan bookkeeping -> bodies (simulated: from the physics; scripted: posed
     kinematically around the racket) -> Rally
+
+``RallyEnv`` is ``SportVecEnv``'s episode logic for one world in plain Python floats, the same
+rally bit for bit and several times faster; ``fast = false`` (or ball drag) runs the batched
+``SportVecEnv`` itself through :class:`~lma_core.rally.rally_env.VecRallyEnv`.
 
 Shot plans: while a player has a planned shot still to play, its p_ball* is held at that
 shot's target (set before every step, so neither resets nor the opponent's faults lose it); its

@@ -517,19 +517,27 @@ def _unyaw(v: np.ndarray, c: np.ndarray, s: np.ndarray) -> np.ndarray:
     return out
 
 
+_PROD_A, _PROD_B = np.array([2, 1, 1, 1, 0, 2, 3, 0, 0]), np.array([2, 1, 3, 2, 3, 3, 3, 2, 1])
+"""Quaternion component products yy, xx, xz, xy, wz, yz, zz, wy, wx (w, x, y, z = 0..3)."""
+_PLUS_A, _PLUS_B, _MINUS_A, _MINUS_B = np.array([0, 3, 2, 1]), np.array([6, 4, 7, 0]), np.array([2, 5]), np.array([7, 8])
+"""quat_to_matrix's sums yy + zz, xy + wz, xz + wy, xx + yy and differences xz - wy, yz - wx."""
+
+
 def _proprio_vectors(out: np.ndarray, body_pos: np.ndarray, body_quat: np.ndarray, linvel: np.ndarray,
                      angvel: np.ndarray) -> None:
     """The vectors ``proprio_obs`` rotates, into ``out[..., :5 nb - 1, :]``: bodies 1.. minus the
-    pelvis, columns 0 and 2 of ``quat_to_matrix`` (the 6D rotation), linear and angular velocities."""
+    pelvis, columns 0 and 2 of ``quat_to_matrix`` (the 6D rotation), linear and angular velocities.
+    The matrix entries are computed as ``quat_to_matrix`` does (each product, sum and ``1 - 2 x``
+    the same float32 operation), gathered into a few array operations."""
     nb = body_pos.shape[-2]
     q = body_quat / torch.from_numpy(body_quat).norm(dim=-1, keepdim=True).clamp_min(1e-12).numpy()
-    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    xx, yy, zz = x * x, y * y, z * z
-    xy, xz, yz, wx, wy, wz = x * y, x * z, y * z, w * x, w * y, w * z
+    prod = q[..., _PROD_A] * q[..., _PROD_B]
+    plus = 2 * (prod[..., _PLUS_A] + prod[..., _PLUS_B])     # 2(yy+zz), 2(xy+wz), 2(xz+wy), 2(xx+yy)
+    minus = 2 * (prod[..., _MINUS_A] - prod[..., _MINUS_B])  # 2(xz-wy), 2(yz-wx)
     out[..., :nb - 1, :] = body_pos[..., 1:, :] - body_pos[..., :1, :]
     c0, c2 = out[..., nb - 1:2 * nb - 1, :], out[..., 2 * nb - 1:3 * nb - 1, :]
-    c0[..., 0], c0[..., 1], c0[..., 2] = 1 - 2 * (yy + zz), 2 * (xy + wz), 2 * (xz - wy)
-    c2[..., 0], c2[..., 1], c2[..., 2] = 2 * (xz + wy), 2 * (yz - wx), 1 - 2 * (xx + yy)
+    c0[..., 0], c0[..., 1], c0[..., 2] = 1 - plus[..., 0], plus[..., 1], minus[..., 0]
+    c2[..., 0], c2[..., 1], c2[..., 2] = plus[..., 2], minus[..., 1], 1 - plus[..., 3]
     out[..., 3 * nb - 1:4 * nb - 1, :] = linvel
     out[..., 4 * nb - 1:5 * nb - 1, :] = angvel
 
