@@ -41,6 +41,14 @@ _NEXT, _AFTER = np.array([1, 2, 0]), np.array([2, 0, 1])
 """Axis permutations of the cross product's terms (x -> y, z; y -> z, x; z -> x, y)."""
 
 
+def _as_slice(idx: np.ndarray) -> slice | np.ndarray:
+    """A contiguous ascending index array as a slice (a view instead of a gathered copy)."""
+    idx = np.asarray(idx)
+    if idx.size and np.array_equal(idx, np.arange(idx[0], idx[0] + idx.size)):
+        return slice(int(idx[0]), int(idx[0]) + idx.size)
+    return idx
+
+
 def _quiet_mujoco_warnings() -> None:
     """Route MuJoCo's warnings to logging (DEBUG) instead of stdout + MUJOCO_LOG.TXT in the
     working directory: unstable worlds are expected during RL and are reported through
@@ -200,7 +208,7 @@ class MujocoBackend:
         self._min_pieces = max(1, math.ceil(ph.timestep / ph.ball_contact_dt - 1e-9))
         self._max_pieces = ph.ball_refine_max
         self._racket_speed_cap = 100.0  # m/s; only skips the velocity query for far-away rackets
-        self._bodies = [(int(p.body_ids[0]), p.body_geoms, m.geom_rbound[p.body_geoms].copy())
+        self._bodies = [(int(p.body_ids[0]), _as_slice(p.body_geoms), m.geom_rbound[p.body_geoms].copy())
                         for p in ix.players if p.body_ids.size]
         # farthest a body geom's bounding sphere reaches from the pelvis, arms stretched (+ margin)
         self._body_reach = 1.5
@@ -259,13 +267,16 @@ class MujocoBackend:
         the racket, which is handled above)."""
         reach = self._look * speed
         xpos, pieces = wv.xpos, 1
+        fine = min(self._max_pieces, math.ceil(speed * self._dt / self._r))
         for pelvis, geoms, rbound in self._bodies:
-            px, py, pz = xpos[pelvis]
+            if pieces >= fine:
+                break  # another body already asked for as many pieces as a body can
+            px, py, pz = xpos[pelvis].tolist()
             if math.sqrt((bx - px) ** 2 + (by - py) ** 2 + (bz - pz) ** 2) - self._r > self._body_reach + reach:
                 continue
             gap = np.sqrt(((wv.geom_xpos[geoms] - (bx, by, bz)) ** 2).sum(1)) - rbound - self._r
             if gap.min() < reach:
-                pieces = max(pieces, min(self._max_pieces, math.ceil(speed * self._dt / self._r)))
+                pieces = fine
         return pieces
 
     # ---- contacts ----------------------------------------------------------------------------
