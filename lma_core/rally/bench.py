@@ -25,12 +25,13 @@ import os
 import time
 from contextlib import contextmanager
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 import torch
 
 from lma_core.config.loader import PRESETS_DIR, read_toml
+from lma_core.rally.trained import functional
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -127,32 +128,6 @@ def network_sizes(size: str, bench: BenchConfig) -> dict[str, tuple[int, ...]]:
     return {"prior_R": tuple(prior["prior_hidden"]), "decoder_pi_l": tuple(prior["decoder_hidden"]),
             "task_policy_pi_h": tuple(task["actor_hidden"]),
             "adjuster_pi_lma": bench.lma_hidden_cpu if size == "cpu" else bench.lma_hidden_paper}
-
-
-def functional(mlp: Any) -> Callable[[torch.Tensor], torch.Tensor]:
-    """``mlp.forward`` as a chain of ``F.linear`` / activation calls on its own parameters: the
-    same kernels (so the same result bit for bit) without ``nn.Module``'s per-call dispatch,
-    which costs more than a batch-2 matrix product on small layers."""
-    import torch.nn.functional as F
-    from torch import nn
-
-    acts = {nn.SiLU: F.silu, nn.ReLU: F.relu, nn.Tanh: torch.tanh}
-    ops: list[Callable[[torch.Tensor], torch.Tensor]] = []
-    for m in [*mlp.body, mlp.out]:
-        if isinstance(m, nn.Linear):
-            ops.append(lambda x, w=m.weight, b=m.bias: F.linear(x, w, b))
-        elif isinstance(m, nn.ELU):
-            ops.append(lambda x, a=m.alpha: F.elu(x, a))
-        elif type(m) in acts:
-            ops.append(acts[type(m)])
-        else:
-            ops.append(m)
-
-    def forward(x: torch.Tensor) -> torch.Tensor:
-        for op in ops:
-            x = op(x)
-        return x
-    return forward
 
 
 def _network_loop(size: str, seconds: float, bench: BenchConfig, repeats: int) -> dict[str, Any]:

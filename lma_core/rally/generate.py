@@ -25,12 +25,12 @@ from typing import Any, Callable, Literal, Sequence
 import numpy as np
 import torch
 
-from lma_core.config.loader import load_preset, resolve_preset_path, to_dict
-from lma_core.errors import ConfigError, SimulationError
+from lma_core.config.loader import PRESETS_DIR, load_preset, to_dict
+from lma_core.errors import ConfigError, LmaError, SimulationError
 from lma_core.rally.bench import BenchConfig
 from lma_core.rally.format import Events, Rally, Shots
 from lma_core.rally.kinematic_body import KinematicBodyConfig, pose_body, racket_from_hand, standing_height
-from lma_core.rally.players import Player, ScriptedRacketPlayer, file_sha256, load_player
+from lma_core.rally.players import Player, file_sha256, load_player, method_for_checkpoint
 from lma_core.rally.rally_env import RallyEnv, StepInfo, VecRallyEnv, supports
 from lma_core.rally.shots import ShotPlan, check_plan, parse_shots, plan_from
 from lma_core.sim.ball import predict_landing
@@ -43,15 +43,44 @@ Mode = Literal["rally", "match"]
 
 
 @dataclass(frozen=True, kw_only=True)
+class TrainedPlayers:
+    """Trained players that become a sport's default once their weights ship and they rally."""
+
+    method: str = "task_policy"
+    """Player method of both seats."""
+    checkpoints: tuple[str, ...] = ()
+    """Checkpoint per seat (one entry: both seats), relative to the repository root."""
+    note: str = ""
+    """Shown next to the players in summaries when they are the default."""
+
+
+@dataclass(frozen=True, kw_only=True)
 class SportPlayers:
     """Default players of one sport (``[players.<sport>]`` in presets/rally.toml)."""
 
     method: str = "scripted"
-    """Player method of both seats (``lma_core.rally.players.player_methods()``)."""
+    """Player method of both seats when no ``prefer`` entry qualifies."""
     checkpoints: tuple[str, ...] = ()
     """Checkpoint per seat (one entry: both seats), relative to the repository root."""
     note: str = "no trained preset shipped yet"
     """Shown next to the players in summaries (why these players are the default)."""
+    prefer: tuple[TrainedPlayers, ...] = ()
+    """Trained players to use instead, first that qualifies: its checkpoints exist and a
+    qualifying rally (``[qualify]``) with them really rallies."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class QualifyConfig:
+    """When shipped trained players are good enough to be the default: one short rally with them."""
+
+    seconds: float = 10.0
+    """Length of the qualifying rally (s)."""
+    seed: int = 0
+    """Its seed (the verdict is deterministic)."""
+    min_longest_rally: int = 2
+    """Hits in the longest exchange without a fault (2: the machine's ball returned and returned back)."""
+    min_hits_per_player: int = 1
+    """Both players must hit at least this often."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -84,6 +113,8 @@ class RallyConfig:
     players: dict[str, SportPlayers] = field(default_factory=lambda: {"table_tennis": SportPlayers(),
                                                                       "tennis": SportPlayers()})
     """Default players per sport."""
+    qualify: QualifyConfig = field(default_factory=QualifyConfig)
+    """The test shipped trained players pass before they become the default."""
     bench: BenchConfig = field(default_factory=BenchConfig)
     """Network sizes for ``lma bench rally`` that no training preset holds yet."""
 
@@ -110,42 +141,109 @@ def _software() -> dict[str, str]:
     return out
 
 
+def _seat_checkpoints(raw: Any) -> list[Any]:
+    """One checkpoint per seat from None, one path (both seats) or a list of one or two."""
+    if raw is None or (isinstance(raw, (list, tuple)) and len(raw) == 0):
+        return [None, None]
+    if isinstance(raw, (str, Path)):
+        return [raw, raw]
+    raw = list(raw)
+    if len(raw) not in (1, 2):
+        raise ConfigError("generate_rally", "checkpoints", f"expected 1 or 2 checkpoints, found {len(raw)}")
+    return raw * 2 if len(raw) == 1 else raw
+
+
+_QUALIFIED: dict[tuple, tuple[bool, str]] = {}
+"""Verdicts of qualifying rallies in this process, by sport, method, checkpoint hashes and settings."""
+
+
+def _qualifies(cfg: RallyConfig, sport: str | Path, sport_overrides: list[str] | None, preset: str | Path | None,
+               overrides: list[str] | None, method: str, ckpts: list[str]) -> tuple[bool, str]:
+    """Whether ``method`` with ``ckpts`` really rallies: one ``cfg.qualify`` rally, judged by its
+    longest exchange and both players' hits (a broken file or an unstable simulation fails)."""
+    q = cfg.qualify
+    key = (str(sport), tuple(sport_overrides or ()), str(preset), tuple(overrides or ()), method,
+           tuple(file_sha256(c) for c in ckpts), dataclasses.astuple(q))
+    if key not in _QUALIFIED:
+        try:
+            r = generate_rally(sport, preset=preset, overrides=overrides, sport_overrides=sport_overrides,
+                               method=method, checkpoints=ckpts, seconds=q.seconds, seed=q.seed)
+        except LmaError as e:
+            _QUALIFIED[key] = (False, f"failed: {e}")
+        else:
+            s = r.summary()
+            ok = s["longest_rally"] >= q.min_longest_rally and min(s["hits_per_player"]) >= q.min_hits_per_player
+            _QUALIFIED[key] = (ok, f"longest rally {s['longest_rally']} hits, hits per player {s['hits_per_player']} "
+                                   f"in a {q.seconds:g} s qualifying rally (seed {q.seed})")
+    return _QUALIFIED[key]
+
+
+def _default_players(cfg: RallyConfig, sp: SportPreset, qualify_args: tuple) -> tuple[str, list[Any], str]:
+    """Method, checkpoints and note of a sport's default players: the first ``prefer`` entry
+    whose checkpoints ship and that qualifies, else the configured fallback (with why)."""
+    d = cfg.players.get(sp.sport, SportPlayers())
+    root = PRESETS_DIR.parent
+    why = []
+    for cand in d.prefer:
+        paths = [str(root / c) for c in cand.checkpoints]
+        if not paths or not all(Path(p).is_file() for p in paths):
+            continue  # not shipped yet
+        ok, verdict = _qualifies(cfg, *qualify_args, cand.method, paths)
+        if ok:
+            return cand.method, _seat_checkpoints(paths), "; ".join(x for x in (cand.note, f"qualified: {verdict}") if x)
+        why.append(f"{cand.method} {', '.join(sorted({Path(p).name for p in paths}))} did not qualify ({verdict})")
+    return d.method, _seat_checkpoints([str(root / c) for c in d.checkpoints]), "; ".join([d.note, *why])
+
+
+def _shipped_checkpoints(cfg: RallyConfig, sp: SportPreset, method: str) -> list[Any]:
+    """A method named without checkpoints uses the sport's shipped ones for it (``prefer``), if any."""
+    root = PRESETS_DIR.parent
+    for cand in cfg.players.get(sp.sport, SportPlayers()).prefer:
+        paths = [str(root / c) for c in cand.checkpoints]
+        if cand.method == method and paths and all(Path(p).is_file() for p in paths):
+            return _seat_checkpoints(paths)
+    return [None, None]
+
+
 def _resolve_players(cfg: RallyConfig, sport: SportPreset, method: str | None, checkpoints: Any,
-                     players: Sequence[Player | str] | None) -> tuple[list[Player], list[dict[str, Any]]]:
-    """Two Player objects and their metadata, from explicit players, a method, or the defaults."""
-    defaults = cfg.players.get(sport.sport, SportPlayers())
-    is_default = players is None and method is None and checkpoints is None
+                     players: Sequence[Player | str] | None,
+                     qualify_args: tuple = ()) -> tuple[list[Player], list[dict[str, Any]]]:
+    """Two Player objects and their metadata, from explicit players, a method (inferred from the
+    checkpoint's kind when only checkpoints are given), or the sport's defaults."""
+    note = None
     if players is not None:
         if len(players) != 2:
             raise ConfigError("generate_rally", "players", f"expected 2 players, found {len(players)}")
         specs = list(players)
         ckpts: list[Any] = [None, None]
-    else:
-        m = method or defaults.method
+    elif method is None and checkpoints is None:
+        m, ckpts, note = _default_players(cfg, sport, qualify_args)
         specs = [m, m]
-        raw = defaults.checkpoints if checkpoints is None and method is None else checkpoints
-        if raw is None or raw == ():
-            ckpts = [None, None]
-        elif isinstance(raw, (str, Path)):
-            ckpts = [raw, raw]
-        else:
-            raw = list(raw)
-            if len(raw) not in (1, 2):
-                raise ConfigError("generate_rally", "checkpoints", f"expected 1 or 2 checkpoints, found {len(raw)}")
-            ckpts = raw * 2 if len(raw) == 1 else raw
-        if is_default:
-            root = resolve_preset_path("rally").parents[1]
-            ckpts = [None if c is None else str(root / c) for c in ckpts]
+    elif checkpoints is None:
+        ckpts = _shipped_checkpoints(cfg, sport, method)
+        specs = [method, method]
+    else:
+        ckpts = _seat_checkpoints(checkpoints)
+        m = method or method_for_checkpoint(ckpts[0])
+        specs = [m, m]
     out, meta = [], []
     for seat, (spec, ckpt) in enumerate(zip(specs, ckpts)):
-        player = load_player(spec, preset=sport, seat=seat, checkpoint=ckpt) if isinstance(spec, str) else spec
+        if (seat == 1 and isinstance(spec, str) and spec == specs[0] and str(ckpt) == str(ckpts[0])
+                and hasattr(out[0], "for_seat")):
+            player = out[0].for_seat(1)  # one checkpoint for both seats: load it once
+        elif isinstance(spec, str):
+            player = load_player(spec, preset=sport, seat=seat, checkpoint=ckpt)
+        else:
+            player = spec
+        path = getattr(player, "checkpoint_path", None) or ckpt
         info = {"name": player.name, "method": spec if isinstance(spec, str) else type(spec).__name__,
                 "kind": getattr(player, "kind", "scripted" if player.body == "kinematic" else "trained"),
                 "body": player.body,
-                "checkpoint": None if ckpt is None else str(ckpt),
-                "checkpoint_sha256": None if ckpt is None else file_sha256(ckpt)}
-        if is_default and defaults.note:
-            info["note"] = defaults.note
+                "checkpoint": None if path is None else str(path),
+                "checkpoint_sha256": None if path is None else file_sha256(path)}
+        info.update(getattr(player, "info", None) or {})
+        if note:
+            info["note"] = note
         if player.body == "kinematic":
             info["note"] = "; ".join(x for x in (info.get("note"), "kinematic body, no simulated humanoid") if x)
         out.append(player)
@@ -153,6 +251,14 @@ def _resolve_players(cfg: RallyConfig, sport: SportPreset, method: str | None, c
     if out[0].body != out[1].body:
         raise ConfigError("generate_rally", "players", "both players must be scripted or both simulated (one scene)")
     return out, meta
+
+
+def _joint_act(pls: list[Player]) -> Callable[[dict[str, Any]], Any] | None:
+    """One call for both seats when both players compute the same function (same ``share_key``)."""
+    k0, k1 = (getattr(p, "share_key", None) for p in pls)
+    if k0 is not None and k0 == k1 and hasattr(pls[0], "act_seats"):
+        return pls[0].act_seats
+    return None
 
 
 def _as_plan(shot_plan: Any) -> ShotPlan | None:
@@ -229,11 +335,12 @@ def generate_rally(sport: str | Path = "table_tennis", *, preset: str | Path | N
         raise ConfigError("generate_rally", "shots", f"expected a positive number of hits, found {shots}")
     if seconds is not None and not (0 < seconds <= cfg.max_seconds):
         raise ConfigError("generate_rally", "seconds", f"expected 0 < seconds <= {cfg.max_seconds:g}, found {seconds:g}")
-    pls, player_meta = _resolve_players(cfg, sp, method, checkpoints, players)
+    pls, player_meta = _resolve_players(cfg, sp, method, checkpoints, players,
+                                        (sport, sport_overrides, preset, overrides))
 
     fast = cfg.fast and supports(sp)
     for p in pls:
-        if isinstance(p, ScriptedRacketPlayer):
+        if hasattr(p, "fast"):  # scripted and trained players: scalar / plain-call twins, bit-identical
             p.fast = fast
     Env = RallyEnv if fast else VecRallyEnv
     prev_threads = torch.get_num_threads()
@@ -264,6 +371,7 @@ def _run(env: Any, pls: list[Player], cfg: RallyConfig, plan: ShotPlan | None, s
         p.bind(env, seat)
     rec = _Recorder(env)
     rec.frame()
+    joint = _joint_act(pls)
     n_shots = 0 if plan is None else len(plan)
     landing = np.full((n_shots, 3), np.nan)
     outcome = np.array(["not_played"] * n_shots, dtype="<U12")
@@ -281,8 +389,11 @@ def _run(env: Any, pls: list[Player], cfg: RallyConfig, plan: ShotPlan | None, s
                     if obs is not None:
                         obs = env.observe()  # p_ball* is part of s_g: the players must see the new target
         t0 = time.perf_counter()
-        actions = torch.stack([p.act({} if obs is None else {k: v[:, s] for k, v in obs.items()})
-                               for s, p in enumerate(pls)], dim=1)
+        if obs is not None and joint is not None:
+            actions = joint(obs)
+        else:
+            actions = torch.stack([p.act({} if obs is None else {k: v[:, s] for k, v in obs.items()})
+                                   for s, p in enumerate(pls)], dim=1)
         t1 = time.perf_counter()
         pre_pos, pre_vel = env.ball_state()
         obs, info = env.step(actions)
@@ -368,7 +479,9 @@ def _assemble(rec: _Recorder, sp: SportPreset, cfg: RallyConfig, pls: list[Playe
         "players": player_meta, "software": dict(_software()), "scene": to_dict(sp.scene),
         "body": "kinematic" if rec.kinematic else "simulated", "unstable_resets": unstable,
         "notes": "Scripted players drive free rackets; their bodies are posed kinematically around "
-                 "the racket (no physics)." if rec.kinematic else "",
+                 "the racket (no physics)." if rec.kinematic else
+                 "Simulated humanoids: every pose is the physics state (MuJoCo), driven by "
+                 + " and ".join(sorted({str(m.get("latent") or m["name"]) for m in player_meta})) + ".",
     }
     return Rally(root_pos=root_pos, local_quat=local_quat, body_pos=body_pos, body_quat=body_quat,
                  ball_pos=fr["ball_pos"], ball_quat=fr["ball_quat"], racket_pos=fr["racket_pos"],

@@ -1,4 +1,4 @@
-"""Who plays: the ``Player`` protocol and the registry of player methods (scripted now, trained later).
+"""Who plays: the ``Player`` protocol and the registry of player methods (scripted, task_policy, ...).
 
 A player occupies one seat (0: x < 0, facing +x; 1: x > 0, facing -x) of a two-player
 ``SportVecEnv`` and turns observations into actions::
@@ -7,6 +7,9 @@ A player occupies one seat (0: x < 0, facing +x; 1: x > 0, facing -x) of a two-p
         name: str                      # shown in summaries and metadata
         body: "kinematic" | "simulated"
         kind: str                      # optional: "scripted", "trained", ... (default from body)
+        fast: bool                     # optional: generate sets it (bit-identical fast twin or reference)
+        share_key: str | None          # optional: equal keys on both seats -> act_seats(obs (N, 2, dim))
+        info: dict                     # optional: extra metadata for the Rally (hashes, ...)
         def bind(self, env, seat): ... # called once before the rally starts
         def act(self, obs) -> action   # obs: {"s_t", "s_g", "s_mi"} of this seat, (N, dim) each
 
@@ -98,10 +101,15 @@ def _load_scripted(checkpoint: Path | None, *, preset: Any, seat: int, device: s
 
 _BUILTIN: dict[str, tuple[str | PlayerLoader, str]] = {
     "scripted": (_load_scripted, "scripted racket aimed at p_ball* (no learning); kinematic body"),
-    # trained methods register here, e.g.
-    # "lma": ("lma_core.models.rally_player:load_lma_player", "LMA adjuster over the frozen task policy"),
+    "task_policy": ("lma_core.rally.trained:load_task_policy_player",
+                    "task policy only (paper baseline): z = mu_R + pi_h over the frozen prior, simulated humanoid"),
+    # the interaction stage registers here, e.g.
+    # "lma": ("lma_core.rally.trained:load_lma_player", "LMA adjuster: z + eta * dz over the frozen task policy"),
 }
 _REGISTRY: dict[str, tuple[str | PlayerLoader, str]] = dict(_BUILTIN)
+CHECKPOINT_METHODS: dict[str, str] = {"task_policy": "task_policy"}
+"""Checkpoint kind (``lma_core.train.checkpoint``) -> the player method that plays it, used when a
+rally is given checkpoints but no method."""
 
 
 def register_player(method: str, loader: str | PlayerLoader, description: str) -> None:
@@ -133,6 +141,20 @@ def load_player(method: str, *, preset: Any, seat: int, checkpoint: str | Path |
     if not isinstance(player, Player):
         raise ConfigError("players", method, f"loader returned {type(player).__name__}, which lacks name/body/bind/act")
     return player
+
+
+def method_for_checkpoint(path: str | Path) -> str:
+    """The player method for a checkpoint, from the kind in its JSON (clear error otherwise)."""
+    from lma_core.train.checkpoint import load_meta
+
+    p = Path(path)
+    if not p.is_file():
+        raise InputFileError(p, "checkpoint not found")
+    kind = load_meta(p).get("kind")
+    if kind not in CHECKPOINT_METHODS:
+        known = ", ".join(f"{k} -> {m}" for k, m in sorted(CHECKPOINT_METHODS.items()))
+        raise InputFileError(p, f"a {kind!r} checkpoint is no player; rallies play {known} (or pass method=)")
+    return CHECKPOINT_METHODS[kind]
 
 
 def file_sha256(path: str | Path) -> str:

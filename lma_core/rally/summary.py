@@ -75,6 +75,13 @@ def summarize(rally: "Rally") -> dict[str, Any]:
 def _player_line(pl: dict[str, Any]) -> str:
     """``scripted (kinematic body)``-style description of one player from its metadata."""
     name = pl.get("name", "?")
+    if pl.get("checkpoint"):
+        from pathlib import Path
+
+        sha = pl.get("checkpoint_sha256") or ""
+        name += f" [{Path(pl['checkpoint']).name}" + (f" sha256 {sha[:12]}" if sha else "") + "]"
+        if pl.get("random_weights"):
+            name += " [random weights]"
     note = pl.get("note")
     return f"{name} ({note})" if note else name
 
