@@ -208,7 +208,8 @@ def load_task_policy_player(checkpoint: Path | None, *, preset: Any, seat: int, 
     try:
         policy = TaskPolicy.from_tensors(tensors, arch)
     except (KeyError, RuntimeError, TypeError, ValueError) as e:
-        problem = str(e).splitlines()[0] if str(e) else type(e).__name__
+        problem = " ".join(str(e).split())  # torch's missing/unexpected key lists span lines
+        problem = problem if len(problem) <= 300 else problem[:297] + "..."
         raise InputFileError(jpath, f"tensors do not fit the architecture in its JSON ({type(e).__name__}: {problem})") from None
     prior = meta.get("prior", {}) if isinstance(meta.get("prior"), dict) else {}
     info = {"checkpoint_kind": TASK_POLICY_KIND, "tensors_sha256": meta.get("tensors_sha256"),

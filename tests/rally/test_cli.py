@@ -12,12 +12,14 @@ from lma_core.rally.format import Rally
 from tests.export.test_usd import validation_errors
 
 runner = CliRunner()
+SCRIPTED = ["--set", "players.table_tennis.prefer=[]"]
+"""The scripted fallback even once trained presets ship."""
 
 
 def test_lma_rally_writes_usd_npz_png_bvh_and_json(tmp_path):
     out = tmp_path / "shot.usd"
     res = runner.invoke(app, ["rally", "--sport", "table_tennis", "--seconds", "1.5", "--seed", "2", "--out", str(out),
-                              "--fps", "24", "--shots", "0.8,0.3;-0.9,-0.4", "--json"])
+                              "--fps", "24", "--shots", "0.8,0.3;-0.9,-0.4", "--json", *SCRIPTED])
     assert res.exit_code == 0, res.output
     doc = json.loads(res.stdout)
     assert doc["duration_s"] == 1.5 and doc["seed"] == 2 and len(doc["shots"]) == 2
@@ -31,7 +33,7 @@ def test_lma_rally_writes_usd_npz_png_bvh_and_json(tmp_path):
 
 
 def test_lma_rally_prints_a_readable_summary(tmp_path):
-    res = runner.invoke(app, ["rally", "--seconds", "1", "--out", str(tmp_path / "r.usd"), "--no-preview", "--no-bvh"])
+    res = runner.invoke(app, ["rally", "--seconds", "1", "--out", str(tmp_path / "r.usd"), "--no-preview", "--no-bvh", *SCRIPTED])
     assert res.exit_code == 0, res.output
     assert "players: P0: scripted (no trained preset shipped yet" in res.stdout
     assert "hits:" in res.stdout and "r.usd" in res.stdout

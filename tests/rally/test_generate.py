@@ -15,25 +15,27 @@ from tests.rally.synthetic import fk_np, quat_to_matrix_np
 
 HAND = BODY_NAMES.index("R_Hand")
 PLAN = "0.9,0.4;-0.8,-0.45;0.7,-0.5"
+SCRIPTED = ["players.table_tennis.prefer=[]"]
+"""The scripted fallback even once trained presets ship (their own tests: tests/rally/test_trained.py)."""
 
 
 @pytest.fixture(scope="module")
 def rally():
-    return generate_rally("table_tennis", seconds=2.5, seed=3)
+    return generate_rally("table_tennis", seconds=2.5, seed=3, overrides=SCRIPTED)
 
 
 @pytest.fixture(scope="module")
 def planned():
-    return generate_rally("table_tennis", seed=1, shot_plan=PLAN)
+    return generate_rally("table_tennis", seed=1, shot_plan=PLAN, overrides=SCRIPTED)
 
 
 def test_same_seed_same_rally_bit_for_bit(rally, tmp_path):
-    again = generate_rally("table_tennis", seconds=2.5, seed=3)
+    again = generate_rally("table_tennis", seconds=2.5, seed=3, overrides=SCRIPTED)
     for name, arr in rally.arrays().items():
         assert np.array_equal(arr, again.arrays()[name]), name
     assert rally.meta == again.meta
     assert rally.save(tmp_path / "a.npz").read_bytes() == again.save(tmp_path / "b.npz").read_bytes()
-    other = generate_rally("table_tennis", seconds=2.5, seed=4)
+    other = generate_rally("table_tennis", seconds=2.5, seed=4, overrides=SCRIPTED)
     assert not np.array_equal(other.ball_pos, rally.ball_pos)
 
 
@@ -41,7 +43,7 @@ def test_fast_path_is_the_batched_reference_bit_for_bit(rally, planned):
     """The shipped path (RallyEnv + the scalar scripted players) and the batched one (SportVecEnv +
     torch scripted players, ``fast = false``) give the same Rally, shot plan included."""
     for fast, kwargs in ((rally, dict(seconds=2.5, seed=3)), (planned, dict(seed=1, shot_plan=PLAN))):
-        ref = generate_rally("table_tennis", overrides=["fast=false"], **kwargs)
+        ref = generate_rally("table_tennis", overrides=SCRIPTED + ["fast=false"], **kwargs)
         for name, arr in fast.arrays().items():
             assert np.array_equal(arr, ref.arrays()[name]), name
         assert fast.meta == ref.meta
@@ -113,7 +115,7 @@ def test_shot_plan_targets_are_played_and_measured(planned):
 
 
 def test_shot_count_stops_the_rally():
-    r = generate_rally("table_tennis", shots=2, seed=3)
+    r = generate_rally("table_tennis", shots=2, seed=3, overrides=SCRIPTED)
     s = r.summary()
     assert s["hits"] >= 2 and r.duration < 10.0
 
