@@ -19,6 +19,14 @@ landing target p_ball* of one shot; the hitter follows from the target's side, o
     for shot in rally.summary()["shots"]:
         print(shot["player"], shot["target"], shot["outcome"], shot["error_m"])
 
+Trained players (the paper's "task policy only" baseline): two simulated humanoids, each driven
+by its own task policy checkpoint (``lma train task``) through the frozen motion prior,
+z = mu_R(s_t) + pi_h(s_t, s_g); one checkpoint plays both seats::
+
+    rally = generate_rally("table_tennis", method="task_policy", seconds=10, seed=0,
+                           checkpoints=["runs/task_a/best.json", "runs/task_b/best.json"])
+    print(rally.summary()["players"])      # which checkpoints played (file name, sha256)
+
 Other knobs: ``sport="tennis"``; ``mode="match"`` (competitive points, a winner) or ``"rally"``
 (cooperative, the default); ``shots=20`` (stop after 20 hits); ``method=`` / ``checkpoints=``
 (trained players, see :func:`player_methods`); ``players=[p0, p1]`` (your own objects with
@@ -26,8 +34,9 @@ Other knobs: ``sport="tennis"``; ``mode="match"`` (competitive points, a winner)
 (defaults in ``presets/rally.toml``); ``overrides=["kinematic_body.crouch=0.1"]``. Same inputs
 and seed give a bit-identical Rally on the same machine.
 
-Until trained presets ship, the default players are scripted rackets with kinematically posed
-bodies, and the summary and metadata say so.
+The default players come from ``presets/rally.toml``: a shipped trained preset once its weights
+exist and it passes a qualifying rally, else scripted rackets with kinematically posed bodies;
+the summary and metadata say which, and why.
 """
 
 from __future__ import annotations

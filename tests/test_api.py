@@ -34,3 +34,22 @@ def test_fault_kinds_match_the_simulator():
     from lma_core.sim.events import REASONS
 
     assert FAULT_KINDS == tuple(r for r in REASONS if r != "none")
+
+
+def test_readme_trained_players_example_runs(tmp_path):
+    """The README's task_policy example, with random-weight checkpoints in the layout `lma train
+    task` writes (tests/rally/task_ckpt.py) standing in for runs/task_*/best.json."""
+    from pathlib import Path
+
+    from tests.rally.task_ckpt import make_task_checkpoint
+
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    assert 'generate_rally("table_tennis", method="task_policy", seconds=10, seed=0,' in readme
+    a = make_task_checkpoint(tmp_path / "task_a" / "best", seed=0)
+    b = make_task_checkpoint(tmp_path / "task_b" / "best", seed=1)
+    rally = api.generate_rally("table_tennis", method="task_policy", seconds=1, seed=0, checkpoints=[a, b])
+    players = rally.summary()["players"]
+    assert players[0].startswith("task_policy [best.json sha256 ") and players[0] != players[1]
+    assert len(rally.meta["players"][0]["checkpoint_sha256"]) == 64 and rally.meta["players"][0]["tensors_sha256"]
+    rally.to_usd(tmp_path / "trained.usd")
+    assert "task_policy" in api.player_methods()

@@ -24,8 +24,8 @@ def rally(
     hits: Optional[int] = typer.Option(None, help="Stop after this many racket hits (instead of a fixed length)."),
     mode: str = typer.Option("rally", help="rally (cooperative) or match (competitive points)."),
     fps: Optional[float] = typer.Option(None, help="Frame rate of the USD and BVH files (24, 25, 30, 60, ...; default 30)."),
-    method: Optional[str] = typer.Option(None, help="Player method for both seats (see `lma rally --list-methods`)."),
-    checkpoint: Optional[list[Path]] = typer.Option(None, help="Checkpoint of a trained player (give twice for two different players)."),
+    method: Optional[str] = typer.Option(None, help="Player method for both seats (see `lma rally --list-methods`; default: presets/rally.toml; with only --checkpoint: from the checkpoint's kind), e.g. task_policy."),
+    checkpoint: Optional[list[Path]] = typer.Option(None, help="Trained player's checkpoint (.json of `lma train task` output): once for both seats, twice for seat 0 and seat 1."),
     preset: Optional[str] = typer.Option(None, help="Rally preset (default presets/rally.toml)."),
     set_: Optional[list[str]] = typer.Option(None, "--set", help="Override a rally preset value, e.g. --set kinematic_body.crouch=0.1."),
     smpl_model: Optional[Path] = typer.Option(None, help="Your SMPL model file (.pkl/.npz): skin the real SMPL mesh instead of the proxy body."),
@@ -91,10 +91,10 @@ def bench_rally(
     seconds: float = typer.Option(10.0, help="Rally length to time (s)."),
     threads: int = typer.Option(1, help="torch intra-op threads for the networks (MuJoCo steps the one world on one thread): 1 is fastest for batch-2 inference on a shared 2-core machine (2 threads contend)."),
     repeats: int = typer.Option(3, help="Timed repeats (the best is reported, after one warm-up)."),
-    networks: bool = typer.Option(True, help="Also time random-weight policy networks (cpu and paper sizes) driving two simulated humanoids."),
+    networks: bool = typer.Option(True, help="Also time task_policy players with random pi_h weights over the shipped prior, and random-weight R/pi_l/pi_h/pi_LMA loops of the cpu and paper sizes (shipped task policies are timed whenever present)."),
     as_json: bool = typer.Option(True, "--json/--no-json", help="JSON output (always on; kept for symmetry with other benches)."),
 ) -> None:
-    """Time a 10-second two-player rally (generation) and its USD/BVH/npz/PNG export."""
+    """Time a 10-second two-player rally (scripted, trained task policies, random-weight networks) and its export."""
     with user_errors():
         from lma_core.rally.bench import run_bench
 

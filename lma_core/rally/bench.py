@@ -12,11 +12,14 @@ change in the load of a shared machine hits both alike:
   and the backend's state gathering, no players, no episode logic), of which ``mujoco_s`` is
   spent inside ``mj_step`` / ``mj_forward``.
 
-Cases: (1) the shipped default, scripted players (free rackets in the physics, bodies posed
-kinematically afterwards); (2) the trained-player loop with *random-weight* networks of the cpu
-and paper sizes (motion prior R and decoder pi_l, task policy pi_h, adjuster pi_LMA, sizes read
-from the training presets) driving two simulated humanoids, so policy inference and humanoid
-physics are both in the time; (3) USD, BVH, npz and PNG export of the scripted rally.
+Cases: (1) the scripted fallback players (free rackets in the physics, bodies posed kinematically
+afterwards); (2) ``task_policy_shipped``: the trained-player rally (two simulated humanoids, each
+z = mu_R + pi_h through ``generate_rally``) with the task policies shipped in presets/weights/ for
+each sport, or why it was skipped; (3) ``task_policy_random_cpu``: the same player code with
+random pi_h weights of the cpu size over the shipped prior (the cost before trained weights ship);
+(4) the hand-written network loop with *random-weight* networks of the cpu and paper sizes (R,
+pi_l, pi_h and the adjuster pi_LMA, sizes from the training presets), so the cost of the coming
+LMA stage is in view; (5) USD, BVH, npz and PNG export of the scripted rally.
 """
 
 from __future__ import annotations
@@ -46,6 +49,8 @@ class BenchConfig:
     """d_z."""
     eta: float = 1e-4
     """LMA step size (only its cost matters here)."""
+    real_time_target: float = 20.0
+    """Generation must run this many times faster than real time (issue: a 10 s rally in 0.5 s)."""
 
 
 def _best(fn, repeats: int) -> tuple[float, Any]:
@@ -183,8 +188,62 @@ def _network_loop(size: str, seconds: float, bench: BenchConfig, repeats: int) -
             "env_and_physics_s": round(fast["total"] - fast["infer"], 4), **ceiling,
             "reference_s": round(ref["total"], 4), "reference_policy_inference_s": round(ref["infer"], 4),
             "speedup": round(ref["total"] / fast["total"], 2), "identical": bool(torch.equal(fast["qpos"], ref["qpos"])),
-            "real_time_factor": round(seconds / fast["total"], 2), "target_s": 0.5,
-            "meets_target": fast["total"] <= 0.5, "weights": "random (timing only)"}
+            "real_time_factor": round(seconds / fast["total"], 2), "target_s": round(seconds / bench.real_time_target, 4),
+            "meets_target": fast["total"] <= seconds / bench.real_time_target, "weights": "random (timing only)"}
+
+
+def _time_generate(sport: str, seconds: float, repeats: int, over: list[str], target: float, **kw: Any) -> dict[str, Any]:
+    """``generate_rally`` timed on the shipped fast path and the batched reference (``fast =
+    false``) in alternating repeats after a warm-up of each, with the fast rally's physics ceiling."""
+    from lma_core.rally.generate import generate_rally
+
+    for fast in ("true", "false"):  # warm-up: imports, scene compile, racket calibration, weights
+        generate_rally(sport, seconds=1.0, seed=0, overrides=over + [f"fast={fast}"], **kw)
+    best: dict[str, Any] = {}
+    for _ in range(repeats):
+        for fast in ("true", "false"):
+            parts: dict[str, float] = {}
+            t = time.perf_counter()
+            rally = generate_rally(sport, seconds=seconds, seed=0, overrides=over + [f"fast={fast}"], timings=parts, **kw)
+            dt = time.perf_counter() - t
+            if fast not in best or dt < best[fast][0]:
+                best[fast] = (dt, rally, parts)
+    (t_gen, rally, parts), (t_ref, ref, _) = best["true"], best["false"]
+    with _recording() as calls:
+        generate_rally(sport, seconds=seconds, seed=0, overrides=over, **kw)
+    s = rally.summary()
+    identical = all(np.array_equal(v, ref.arrays()[k]) for k, v in rally.arrays().items())
+    return {"sport": sport, "seconds": seconds, "frames": rally.num_frames, "hits": s["hits"],
+            "longest_rally": s["longest_rally"], "faults": len(s["faults"]), "players": s["players"],
+            "generate_s": round(t_gen, 4), "breakdown_s": {k: round(v, 4) for k, v in parts.items()},
+            **physics_ceiling(calls, repeats),
+            "reference_s": round(t_ref, 4), "speedup": round(t_ref / t_gen, 2), "identical": identical,
+            "real_time_factor": round(seconds / t_gen, 2), "target_s": round(seconds / target, 4),
+            "meets_target": t_gen <= seconds / target, "_rally": rally}
+
+
+def write_random_task_policy(stem: Any, sport: str, prior: Any, actor_hidden: tuple[int, ...], seed: int = 0) -> Any:
+    """A task-policy checkpoint (``lma train task``'s layout) with random pi_h weights over the
+    given prior checkpoint, so the trained-player rally can be timed before trained weights ship."""
+    from lma_core.models.policy import RunningNorm
+    from lma_core.models.task_policy import PRIOR_PREFIX, PULSE_LOG_STD, TaskActor, task_obs_dim
+    from lma_core.train import checkpoint as ck
+    from lma_core.train.task import load_frozen_prior
+
+    fp, pmeta = load_frozen_prior(prior)
+    torch.manual_seed(seed)
+    obs_dim = task_obs_dim()
+    actor, norm = TaskActor(obs_dim, fp.latent_dim, actor_hidden), RunningNorm(obs_dim)
+    tensors = {**{f"actor.{k}": v for k, v in actor.state_dict().items()},
+               **{f"obs_norm.{k}": v for k, v in norm.state_dict().items()},
+               "log_std": torch.full((fp.latent_dim,), PULSE_LOG_STD),
+               **{PRIOR_PREFIX + k: v for k, v in fp.tensors().items()}}
+    arch = {"obs_dim": obs_dim, "latent_dim": fp.latent_dim, "actor_hidden": list(actor_hidden), "activation": "silu",
+            "obs_clip": 5.0, "log_std": PULSE_LOG_STD, "prior_arch": fp.vae_arch, "control_dt": 1 / 30, "sport": sport}
+    meta = {"kind": "task_policy", "arch": arch, "env_steps": 0, "updates": 0, "random_weights": True,
+            "prior": {"path": str(prior), "tensors_sha256": pmeta.get("tensors_sha256"), "random_weights": False},
+            "note": "random pi_h weights (lma bench rally: timing only)"}
+    return ck.save_checkpoint(stem, tensors, meta)
 
 
 def run_bench(seconds: float = 10.0, threads: int = 1, repeats: int = 3, networks: bool = True) -> dict[str, Any]:
@@ -192,38 +251,22 @@ def run_bench(seconds: float = 10.0, threads: int = 1, repeats: int = 3, network
     import tempfile
     from pathlib import Path
 
-    from lma_core.rally.generate import generate_rally, load_rally_config
+    from lma_core.rally.generate import _shipped_checkpoints, load_rally_config
+    from lma_core.sim.sport import load_sport
 
     prev_threads = torch.get_num_threads()
     load = os.getloadavg()
     torch.set_num_threads(threads)
     over = [f"torch_threads={threads}"]
+    cfg = load_rally_config()
+    rt = cfg.bench.real_time_target
     try:
-        for fast in ("true", "false"):  # warm-up: imports, scene compile, racket calibration
-            generate_rally("table_tennis", seconds=1.0, seed=0, overrides=over + [f"fast={fast}"])
-        best: dict[str, Any] = {}
-        for _ in range(repeats):
-            for fast in ("true", "false"):
-                parts: dict[str, float] = {}
-                t = time.perf_counter()
-                rally = generate_rally("table_tennis", seconds=seconds, seed=0, overrides=over + [f"fast={fast}"], timings=parts)
-                dt = time.perf_counter() - t
-                if fast not in best or dt < best[fast][0]:
-                    best[fast] = (dt, rally, parts)
-        (t_gen, rally, parts), (t_ref, ref, _) = best["true"], best["false"]
-        with _recording() as calls:
-            generate_rally("table_tennis", seconds=seconds, seed=0, overrides=over)
-        s = rally.summary()
-        identical = all(np.array_equal(v, ref.arrays()[k]) for k, v in rally.arrays().items())
+        scripted = _time_generate("table_tennis", seconds, repeats, over, rt, method="scripted")
+        rally = scripted.pop("_rally")
         out: dict[str, Any] = {
             "machine": {"torch_threads": threads, "cpu_count": os.cpu_count(),
                         "load_average_1_5_15min": [round(x, 2) for x in load]},
-            "scripted": {"seconds": seconds, "frames": rally.num_frames, "hits": s["hits"],
-                         "players": "scripted rackets + kinematic bodies (the shipped default)",
-                         "generate_s": round(t_gen, 4), "breakdown_s": {k: round(v, 4) for k, v in parts.items()},
-                         **physics_ceiling(calls, repeats),
-                         "reference_s": round(t_ref, 4), "speedup": round(t_ref / t_gen, 2), "identical": identical,
-                         "real_time_factor": round(seconds / t_gen, 2), "target_s": 0.5, "meets_target": t_gen <= 0.5},
+            "scripted": {**scripted, "players": "scripted rackets + kinematic bodies (the fallback default)"},
         }
         with tempfile.TemporaryDirectory() as tmp:
             d = Path(tmp)
@@ -238,8 +281,29 @@ def run_bench(seconds: float = 10.0, threads: int = 1, repeats: int = 3, network
             out["export"]["usd_target_s"] = 1.0
             out["export"]["meets_target"] = out["export"]["usd_30fps_s"] <= 1.0
             out["export"]["usd_bytes"] = (d / "r.usd").stat().st_size
+            # the trained-player rally of the shipped task policies, where they exist
+            out["task_policy_shipped"] = {}
+            for sport in ("table_tennis", "tennis"):
+                ckpts = _shipped_checkpoints(cfg, load_sport(sport), "task_policy")
+                if ckpts[0] is None:
+                    want = [c for p in cfg.players.get(sport).prefer if p.method == "task_policy" for c in p.checkpoints]
+                    out["task_policy_shipped"][sport] = {"skipped": f"no shipped task policy ({', '.join(want) or 'none in presets/rally.toml'} absent)"}
+                    continue
+                case = _time_generate(sport, seconds, repeats, over, rt, method="task_policy", checkpoints=ckpts)
+                case.pop("_rally")
+                out["task_policy_shipped"][sport] = {**case, "checkpoints": ckpts, "weights": "shipped (trained)"}
+            # the same player code with random pi_h weights of the cpu size over the shipped prior
+            prior = PRESETS_DIR / "weights" / "prior_cpu.json"
+            if networks and prior.is_file():
+                hid = network_sizes("cpu", cfg.bench)["task_policy_pi_h"]
+                ck = write_random_task_policy(d / "task_random", "table_tennis", prior, hid)
+                case = _time_generate("table_tennis", seconds, repeats, over, rt, method="task_policy", checkpoints=[str(ck)])
+                case.pop("_rally")
+                out["task_policy_random_cpu"] = {**case, "prior": str(prior.relative_to(PRESETS_DIR.parent)),
+                                                 "task_policy_hidden": list(hid),
+                                                 "weights": "random pi_h over the shipped prior (timing only)"}
         if networks:
-            out["networks"] = [_network_loop(size, seconds, load_rally_config().bench, repeats) for size in ("cpu", "paper")]
+            out["networks"] = [_network_loop(size, seconds, cfg.bench, repeats) for size in ("cpu", "paper")]
         out["machine"]["load_average_after"] = [round(x, 2) for x in os.getloadavg()]
         return out
     finally:

@@ -324,6 +324,7 @@ def generate_rally(sport: str | Path = "table_tennis", *, preset: str | Path | N
     ``timings`` dict receives seconds spent in players, physics/env, and body posing (benches).
     """
     timings = {} if timings is None else timings
+    t_start = time.perf_counter()
     if mode not in ("rally", "match"):
         raise ConfigError("generate_rally", "mode", f"expected 'rally' or 'match', found {mode!r}")
     cfg = load_rally_config(preset, overrides)
@@ -349,6 +350,7 @@ def generate_rally(sport: str | Path = "table_tennis", *, preset: str | Path | N
         torch.set_num_threads(cfg.torch_threads)
         env = Env(sp, mode=mode, seed=seed, players="kinematic_racket" if pls[0].body == "kinematic" else "humanoid",
                   num_threads=cfg.num_threads, observe=any(getattr(p, "needs_obs", True) for p in pls))
+        timings["setup_s"] = time.perf_counter() - t_start  # presets, players (weights), scene, backend
         try:
             rec, shot_out = _run(env, pls, cfg, plan, seconds, shots, seed, progress, timings)
         finally:

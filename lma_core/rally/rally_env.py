@@ -290,8 +290,9 @@ class RallyEnv:
         self.steps = 0
         self.action_dim = 13 if self.kinematic else ix.actuators_per_player
         self._action_scale = torch.as_tensor(action_scale_vector(self.preset.humanoid))
-        self._exempt = [b in self.ep.fall_exempt_bodies for b in BODY_NAMES]
-        self._fall = f32(self.ep.fall_height)
+        self._counts = np.array([b not in self.ep.fall_exempt_bodies for b in BODY_NAMES])
+        """Bodies whose height counts for a fall (float32 z < fall height, as ``player_fell``)."""
+        self._fall = np.float32(self.ep.fall_height)
         st = self.ep
         self._st_x, self._st_z = f32(st.self_target_x), f32(st.self_target_z)
         self._fore, self._back = f32(st.forehand_offset), f32(-st.backhand_offset)
@@ -329,10 +330,9 @@ class RallyEnv:
         self.steps += 1
         r.check_ball(s["ball_pos"])
         if not self.kinematic:
-            z = s["body_z"]
             grace = self.steps > self.ep.fall_grace_steps and not unstable
-            r.check_falls([grace and (s["nonfoot"][p] or any(zb < self._fall and not ex for zb, ex in zip(z[p], self._exempt)))
-                           for p in range(2)])
+            low = ((s["body_pos32"][0, :, :, 2] < self._fall) & self._counts).any(-1).tolist() if grace else [False, False]
+            r.check_falls([grace and (s["nonfoot"][p] or low[p]) for p in range(2)])
         self._next_ball_target([ev.stroke[1], ev.stroke[0]])
         if self.observing:
             self._update_self_target(s)
@@ -420,7 +420,6 @@ class RallyEnv:
         if not self.kinematic:
             for k in ("body_pos", "body_quat", "body_linvel", "body_angvel"):
                 s[k + "32"] = b[k].astype(np.float32)
-            s["body_z"] = s["body_pos32"][0, :, :, 2].tolist()
             s["root_pos"] = s["body_pos32"][0, :, 0].tolist()
             s["nonfoot"] = b["nonfoot_floor_contact"][0].tolist()
         else:
@@ -530,7 +529,7 @@ def _proprio_vectors(out: np.ndarray, body_pos: np.ndarray, body_quat: np.ndarra
     The matrix entries are computed as ``quat_to_matrix`` does (each product, sum and ``1 - 2 x``
     the same float32 operation), gathered into a few array operations."""
     nb = body_pos.shape[-2]
-    q = body_quat / torch.from_numpy(body_quat).norm(dim=-1, keepdim=True).clamp_min(1e-12).numpy()
+    q = body_quat / torch.linalg.vector_norm(torch.from_numpy(body_quat), dim=-1, keepdim=True).clamp_min(1e-12).numpy()
     prod = q[..., _PROD_A] * q[..., _PROD_B]
     plus = 2 * (prod[..., _PLUS_A] + prod[..., _PLUS_B])     # 2(yy+zz), 2(xy+wz), 2(xz+wy), 2(xx+yy)
     minus = 2 * (prod[..., _MINUS_A] - prod[..., _MINUS_B])  # 2(xz-wy), 2(yz-wx)

@@ -28,12 +28,32 @@ def test_physics_replay_reproduces_the_rally():
     assert 0 < out["mujoco_s"] <= out["physics_ceiling_s"]
 
 
+def test_random_task_policy_for_timing_is_a_loadable_checkpoint(tmp_path):
+    """The bench's random-weight task policy goes through the real loader and plays."""
+    from lma_core.config.loader import PRESETS_DIR
+    from lma_core.rally.bench import write_random_task_policy
+    from lma_core.rally.players import load_player
+    from lma_core.sim.sport import load_sport
+
+    ck = write_random_task_policy(tmp_path / "t", "table_tennis", PRESETS_DIR / "weights" / "prior_cpu.json", (64,))
+    p = load_player("task_policy", preset=load_sport("table_tennis"), seat=0, checkpoint=ck)
+    assert p.info["random_weights"] and p.policy.actor.net.hidden == (64,)
+    obs = {"s_t": torch.randn(2, 358), "s_g": torch.randn(2, 15), "s_mi": torch.randn(2, 6)}
+    assert p.act(obs).shape == (2, 69)
+
+
 @pytest.mark.slow
 def test_bench_document():
     out = run_bench(seconds=0.5, repeats=1)
     assert out["scripted"]["identical"] and out["scripted"]["replay_identical"]
     assert [n["size"] for n in out["networks"]] == ["cpu", "paper"]
-    for case in [out["scripted"], *out["networks"]]:
+    cases = [out["scripted"], out["task_policy_random_cpu"], *out["networks"]]
+    cases += [c for c in out["task_policy_shipped"].values() if "skipped" not in c]
+    for case in cases:
         assert case["identical"] and case["generate_s"] > case["physics_ceiling_s"] > 0
         assert case["real_time_factor"] == pytest.approx(0.5 / case["generate_s"], rel=0.02)
+        assert case["target_s"] == pytest.approx(0.5 / 20)
+    assert out["task_policy_random_cpu"]["players"][0].startswith("task_policy [task_random.json")
+    for sport, case in out["task_policy_shipped"].items():
+        assert ("skipped" in case) != (case.get("weights") == "shipped (trained)"), sport
     assert out["export"]["usd_30fps_s"] > 0 and out["export"]["bvh_s"] > 0
