@@ -211,6 +211,8 @@ def _resolve_players(cfg: RallyConfig, sport: SportPreset, method: str | None, c
     """Two Player objects and their metadata, from explicit players, a method (inferred from the
     checkpoint's kind when only checkpoints are given), or the sport's defaults."""
     note = None
+    if isinstance(checkpoints, (list, tuple)) and len(checkpoints) == 0:
+        checkpoints = None
     if players is not None:
         if len(players) != 2:
             raise ConfigError("generate_rally", "players", f"expected 2 players, found {len(players)}")

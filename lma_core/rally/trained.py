@@ -96,17 +96,17 @@ class LatentPlayer:
     share_key: str | None = None
     """Players with equal keys compute the same function: :meth:`act_seats` serves both seats."""
     _fast_fn: Callable[[Tensor, Tensor, dict[str, Tensor]], Tensor] | None = field(default=None, repr=False)
-    _action_dim: int = field(default=0, repr=False)
+    """The plain-call twin, built on first use (set to None after changing the normalisers)."""
 
     def bind(self, env: Any, seat: int) -> None:
-        """Check that the env's humanoid takes this policy's actions at its control rate."""
+        """Check that the env has a simulated humanoid taking this policy's actions (the control
+        rate was checked against the sport preset when loading)."""
         self.seat = seat
         if getattr(env, "kinematic", False):
             raise ConfigError("players", self.name, "a trained player needs a simulated humanoid, not a kinematic racket")
         act_dim = self.policy.prior.act_dim
         if env.action_dim != act_dim:
             raise ConfigError("players", self.name, f"policy outputs {act_dim} actions, the env takes {env.action_dim}")
-        self._action_dim = act_dim
 
     def for_seat(self, seat: int) -> "LatentPlayer":
         """The same player for another seat, sharing the loaded networks (one load for both)."""

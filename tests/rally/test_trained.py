@@ -279,6 +279,13 @@ def test_planned_targets_reach_the_trained_players_s_g(ckpts, monkeypatch):
             assert np.isclose(s_g[p, 14], d[2], atol=1e-6)
 
 
+def test_tennis_match_with_a_task_policy(ckpts):
+    r = generate_rally("tennis", seconds=1.0, seed=0, mode="match", checkpoints=[ckpts["tennis"]])
+    assert r.meta["sport"] == "tennis" and r.meta["mode"] == "match" and r.meta["body"] == "simulated"
+    assert r.meta["players"][1]["checkpoint"] == str(ckpts["tennis"]) and r.num_frames == 31
+    assert np.all(r.root_pos[0, 0, :1] < 0) and np.all(r.root_pos[0, 1, :1] > 0)  # each on its own side
+
+
 def test_trained_rally_exports_valid_usd(pair, tmp_path):
     stage = Usd.Stage.Open(str(pair.to_usd(tmp_path / "trained.usd", fps=24)))
     errors = validation_errors(stage)
