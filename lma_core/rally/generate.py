@@ -62,7 +62,7 @@ class SportPlayers:
     """Player method of both seats when no ``prefer`` entry qualifies."""
     checkpoints: tuple[str, ...] = ()
     """Checkpoint per seat (one entry: both seats), relative to the repository root."""
-    note: str = "no trained preset shipped yet"
+    note: str = "fallback: scripted rackets until a shipped trained preset qualifies"
     """Shown next to the players in summaries (why these players are the default)."""
     prefer: tuple[TrainedPlayers, ...] = ()
     """Trained players to use instead, first that qualifies: its checkpoints exist and a

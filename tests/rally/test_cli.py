@@ -23,7 +23,7 @@ def test_lma_rally_writes_usd_npz_png_bvh_and_json(tmp_path):
     assert res.exit_code == 0, res.output
     doc = json.loads(res.stdout)
     assert doc["duration_s"] == 1.5 and doc["seed"] == 2 and len(doc["shots"]) == 2
-    assert "scripted (no trained preset shipped yet" in doc["players"][0]
+    assert "scripted (fallback: scripted rackets until a shipped trained preset qualifies" in doc["players"][0]
     for name in ("shot.usd", "shot.npz", "shot.png", "shot_player0.bvh", "shot_player1.bvh"):
         assert (tmp_path / name).is_file(), name
     stage = Usd.Stage.Open(str(out))
@@ -35,7 +35,7 @@ def test_lma_rally_writes_usd_npz_png_bvh_and_json(tmp_path):
 def test_lma_rally_prints_a_readable_summary(tmp_path):
     res = runner.invoke(app, ["rally", "--seconds", "1", "--out", str(tmp_path / "r.usd"), "--no-preview", "--no-bvh", *SCRIPTED])
     assert res.exit_code == 0, res.output
-    assert "players: P0: scripted (no trained preset shipped yet" in res.stdout
+    assert "players: P0: scripted (fallback: scripted rackets until a shipped trained preset qualifies" in res.stdout
     assert "hits:" in res.stdout and "r.usd" in res.stdout
     assert not (tmp_path / "r.png").exists()
 

@@ -54,8 +54,8 @@ def test_metadata_says_scripted_and_kinematic(rally):
     assert rally.meta["sport"] == "table_tennis" and rally.meta["seed"] == 3 and rally.meta["body"] == "kinematic"
     for p in rally.meta["players"]:
         assert p["kind"] == "scripted" and p["body"] == "kinematic"
-        assert "no trained preset shipped yet" in p["note"] and "kinematic body" in p["note"]
-    assert "scripted (no trained preset shipped yet" in rally.summary()["players"][0]
+        assert "fallback: scripted rackets until a shipped trained preset qualifies" in p["note"] and "kinematic body" in p["note"]
+    assert "scripted (fallback: scripted rackets until a shipped trained preset qualifies" in rally.summary()["players"][0]
     assert set(rally.meta["software"]) >= {"numpy", "torch", "mujoco"}
 
 

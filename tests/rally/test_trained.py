@@ -308,7 +308,7 @@ def test_shipped_task_policy_becomes_the_default_only_if_it_rallies(ckpts, tmp_p
     # random weights do not rally: the default stays scripted and the note says why
     r = generate_rally("table_tennis", seconds=0.5, seed=0, preset=_preset(tmp_path, ckpts["a"]))
     note = r.meta["players"][0]["note"]
-    assert r.meta["players"][0]["method"] == "scripted" and note.startswith("no trained preset shipped yet; ")
+    assert r.meta["players"][0]["method"] == "scripted" and note.startswith("fallback: scripted rackets until a shipped trained preset qualifies; ")
     assert "task_policy a.json did not qualify (longest rally" in note and "2 s qualifying rally (seed 0)" in note
     # a bar it passes: the trained players are the default, with the verdict in the note
     easy = _preset(tmp_path, ckpts["a"], min_longest_rally=0, min_hits_per_player=0)
@@ -318,7 +318,7 @@ def test_shipped_task_policy_becomes_the_default_only_if_it_rallies(ckpts, tmp_p
     assert pl["note"].startswith("test preset; qualified: longest rally ")
     # not shipped: silently the fallback; a method without checkpoints plays the shipped ones
     r = generate_rally("table_tennis", seconds=0.5, seed=0, preset=_preset(tmp_path, tmp_path / "absent.json"))
-    assert r.meta["players"][0]["note"] == "no trained preset shipped yet; kinematic body, no simulated humanoid"
+    assert r.meta["players"][0]["note"] == "fallback: scripted rackets until a shipped trained preset qualifies; kinematic body, no simulated humanoid"
     r = generate_rally("table_tennis", seconds=0.5, seed=0, preset=_preset(tmp_path, ckpts["b"]), method="task_policy")
     assert r.meta["players"][1]["checkpoint"] == str(ckpts["b"]) and "note" not in r.meta["players"][1]
 
