@@ -21,7 +21,7 @@ def test_functional_network_is_the_module_bit_for_bit(activation):
 
 def test_physics_replay_reproduces_the_rally():
     with _recording() as calls:
-        rally = generate_rally("table_tennis", seconds=1.0, seed=2)
+        rally = generate_rally("table_tennis", seconds=1.0, seed=2, method="scripted")
     out = physics_ceiling(calls, repeats=1)
     assert out["replay_identical"]
     assert out["physics_calls"] == 2 * (rally.num_frames - 1) + 2  # a racket write and a step per frame, reset + launch
