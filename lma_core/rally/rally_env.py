@@ -32,7 +32,7 @@ from lma_core.errors import ConfigError
 from lma_core.sim.ball import court_from_preset, home_target, sample_ball_target, sample_launch
 from lma_core.sim.constants import BODY_NAMES, CONTACT_KINDS
 from lma_core.sim.events import BODY, FLOOR, MACHINE, NET, RACKET, REASON, SURFACE
-from lma_core.sim.pd import action_scale_vector
+from lma_core.sim.pd import action_scale_vector, action_to_target
 from lma_core.sim.sport import SportPreset, load_sport
 
 _F32 = array("f", [0.0])
@@ -320,7 +320,7 @@ class RallyEnv:
             self.backend.step(None)
         else:
             a = actions.to(self._action_scale.dtype)
-            self.backend.step((a.clamp(-1.0, 1.0) if self.preset.humanoid.clip_actions else a) * self._action_scale)
+            self.backend.step(action_to_target(a, self.preset.humanoid, scale=self._action_scale))
         s = self._read()
         r = self.rules
         unstable = s["unstable"]

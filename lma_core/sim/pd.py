@@ -24,10 +24,13 @@ def action_scale_vector(cfg: HumanoidConfig | None = None) -> np.ndarray:
     return np.array([scale[n] for n in dof_names()], dtype=np.float64)
 
 
-def action_to_target(a: ArrayT, cfg: HumanoidConfig | None = None) -> ArrayT:
-    """Map actions (..., 69) in [-1, 1] to PD targets (rad); numpy or torch, any leading dims."""
+def action_to_target(a: ArrayT, cfg: HumanoidConfig | None = None, scale: ArrayT | None = None) -> ArrayT:
+    """Map actions (..., 69) in [-1, 1] to PD targets (rad); numpy or torch, any leading dims.
+
+    ``scale``: :func:`action_scale_vector` of ``cfg`` computed once by a caller on a hot path.
+    """
     cfg = cfg or HumanoidConfig()
-    scale = action_scale_vector(cfg)
+    scale = action_scale_vector(cfg) if scale is None else scale
     if isinstance(a, torch.Tensor):
         s = torch.as_tensor(scale, dtype=a.dtype, device=a.device)
         return (a.clamp(-1.0, 1.0) if cfg.clip_actions else a) * s

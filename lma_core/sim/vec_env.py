@@ -50,7 +50,7 @@ from lma_core.sim.ball import (
 from lma_core.sim.constants import BODY_NAMES
 from lma_core.sim.events import MACHINE, REASONS, Rally
 from lma_core.sim.observations import OpponentHistory, opponent_obs, proprio_obs, task_obs
-from lma_core.sim.pd import action_scale_vector
+from lma_core.sim.pd import action_scale_vector, action_to_target
 from lma_core.sim.rewards import StyleReward, combine, match_reward, racket_normal_z, task_reward
 from lma_core.sim.scripted import ScriptedPlayer
 from lma_core.sim.sport import SportPreset, load_sport
@@ -141,7 +141,7 @@ class SportVecEnv:
             self.backend.step(None)
         else:
             a = actions.to(self._action_scale.dtype)
-            self.backend.step((a.clamp(-1.0, 1.0) if self.preset.humanoid.clip_actions else a) * self._action_scale)
+            self.backend.step(action_to_target(a, self.preset.humanoid, scale=self._action_scale))
         s = self._read(self.backend.state())
         rally = self.rally
         unstable = s["unstable"]
