@@ -178,8 +178,8 @@ def load_task_policy_player(checkpoint: Path | None, *, preset: Any, seat: int, 
     corrupt, another kind, another sport or control rate, tensors missing (the frozen prior's
     included) or not fitting the architecture its JSON describes. Loaded without pickle.
     """
-    from lma_core.models.task_policy import PRIOR_PREFIX, TaskPolicy
     from lma_core.train import checkpoint as ck
+    from lma_core.train.task import load_task_policy
 
     if checkpoint is None:
         raise ConfigError("players", "checkpoints", "the task_policy player needs a task-policy checkpoint "
@@ -201,16 +201,7 @@ def load_task_policy_player(checkpoint: Path | None, *, preset: Any, seat: int, 
     if dt is not None and not math.isclose(float(dt), float(preset.physics.control_dt), rel_tol=1e-9):
         raise InputFileError(jpath, f"task policy acts at {1 / float(dt):g} Hz, the sport preset at "
                                     f"{1 / float(preset.physics.control_dt):g} Hz")
-    tensors, meta = ck.load_checkpoint(jpath, expect_kind=TASK_POLICY_KIND)
-    if not any(k.startswith(PRIOR_PREFIX) for k in tensors):
-        raise InputFileError(jpath, f"checkpoint holds no frozen motion prior ({PRIOR_PREFIX}* tensors): "
-                                    "a task policy is useless without the prior it steers")
-    try:
-        policy = TaskPolicy.from_tensors(tensors, arch)
-    except (KeyError, RuntimeError, TypeError, ValueError) as e:
-        problem = " ".join(str(e).split())  # torch's missing/unexpected key lists span lines
-        problem = problem if len(problem) <= 300 else problem[:297] + "..."
-        raise InputFileError(jpath, f"tensors do not fit the architecture in its JSON ({type(e).__name__}: {problem})") from None
+    policy, meta = load_task_policy(jpath)
     prior = meta.get("prior", {}) if isinstance(meta.get("prior"), dict) else {}
     info = {"checkpoint_kind": TASK_POLICY_KIND, "tensors_sha256": meta.get("tensors_sha256"),
             "env_steps": meta.get("env_steps"), "random_weights": bool(meta.get("random_weights", False)

@@ -408,9 +408,21 @@ def train_task(cfg: TaskConfig, out_dir: str | Path, resume: bool = False, prese
 
 
 def load_task_policy(path: str | Path) -> tuple[TaskPolicy, dict[str, Any]]:
-    """A trained task policy (with its frozen prior) from a checkpoint, ready for inference."""
+    """A trained task policy (with its frozen prior) from a checkpoint, ready for inference.
+
+    A file without the prior's tensors, or whose tensors do not fit the architecture its JSON
+    describes, is an :class:`InputFileError` naming it (never a raw torch error).
+    """
     tensors, meta = ck.load_checkpoint(path, expect_kind=KIND)
-    return TaskPolicy.from_tensors(tensors, meta["arch"]), meta
+    if not any(k.startswith(PRIOR_PREFIX) for k in tensors):
+        raise InputFileError(path, f"checkpoint holds no frozen motion prior ({PRIOR_PREFIX}* tensors): "
+                                   "a task policy is useless without the prior it steers")
+    try:
+        return TaskPolicy.from_tensors(tensors, meta["arch"]), meta
+    except (KeyError, RuntimeError, TypeError, ValueError) as e:
+        problem = " ".join(str(e).split())  # torch's missing/unexpected key lists span lines
+        problem = problem if len(problem) <= 300 else problem[:297] + "..."
+        raise InputFileError(path, f"tensors do not fit the architecture in its JSON ({type(e).__name__}: {problem})") from None
 
 
 def resolve_task_preset(sport: str | None, preset: str | None) -> str:
