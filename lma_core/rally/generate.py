@@ -27,6 +27,7 @@ import torch
 
 from lma_core.config.loader import PRESETS_DIR, load_preset, to_dict
 from lma_core.errors import ConfigError, LmaError, SimulationError
+from lma_core.rally import verdict_cache
 from lma_core.rally.bench import BenchConfig
 from lma_core.rally.format import Events, Rally, Shots
 from lma_core.rally.kinematic_body import KinematicBodyConfig, pose_body, racket_from_hand, standing_height
@@ -160,21 +161,33 @@ _QUALIFIED: dict[tuple, tuple[bool, str]] = {}
 def _qualifies(cfg: RallyConfig, sport: str | Path, sport_overrides: list[str] | None, preset: str | Path | None,
                overrides: list[str] | None, method: str, ckpts: list[str]) -> tuple[bool, str]:
     """Whether ``method`` with ``ckpts`` really rallies: one ``cfg.qualify`` rally, judged by its
-    longest exchange and both players' hits (a broken file or an unstable simulation fails)."""
+    longest exchange and both players' hits (a broken file or an unstable simulation fails).
+    Verdicts are kept per process and on disk (:mod:`lma_core.rally.verdict_cache`), keyed by
+    everything the rally depends on, so a new ``lma rally`` process does not replay it."""
     q = cfg.qualify
-    key = (str(sport), tuple(sport_overrides or ()), str(preset), tuple(overrides or ()), method,
-           tuple(file_sha256(c) for c in ckpts), dataclasses.astuple(q))
-    if key not in _QUALIFIED:
-        try:
-            r = generate_rally(sport, preset=preset, overrides=overrides, sport_overrides=sport_overrides,
-                               method=method, checkpoints=ckpts, seconds=q.seconds, seed=q.seed)
-        except LmaError as e:
-            _QUALIFIED[key] = (False, f"failed: {e}")
-        else:
-            s = r.summary()
-            ok = s["longest_rally"] >= q.min_longest_rally and min(s["hits_per_player"]) >= q.min_hits_per_player
-            _QUALIFIED[key] = (ok, f"longest rally {s['longest_rally']} hits, hits per player {s['hits_per_player']} "
-                                   f"in a {q.seconds:g} s qualifying rally (seed {q.seed})")
+    hashes = tuple(file_sha256(c) for c in ckpts)
+    key = (str(sport), tuple(sport_overrides or ()), str(preset), tuple(overrides or ()), method, hashes,
+           dataclasses.astuple(q))
+    if key in _QUALIFIED:
+        return _QUALIFIED[key]
+    sp = load_sport(sport, sport_overrides)
+    disk_key = verdict_cache.verdict_key({"rally": to_dict(cfg), "sport": to_dict(sp), "method": method,
+                                          "checkpoints_sha256": hashes, "software": _software()})
+    cached = verdict_cache.lookup(disk_key)
+    if cached is not None:
+        _QUALIFIED[key] = cached
+        return cached
+    try:
+        r = generate_rally(sport, preset=preset, overrides=overrides, sport_overrides=sport_overrides,
+                           method=method, checkpoints=ckpts, seconds=q.seconds, seed=q.seed)
+    except LmaError as e:
+        _QUALIFIED[key] = (False, f"failed: {e}")  # not cached on disk: a broken file may be mended in place
+        return _QUALIFIED[key]
+    s = r.summary()
+    ok = s["longest_rally"] >= q.min_longest_rally and min(s["hits_per_player"]) >= q.min_hits_per_player
+    _QUALIFIED[key] = (ok, f"longest rally {s['longest_rally']} hits, hits per player {s['hits_per_player']} "
+                           f"in a {q.seconds:g} s qualifying rally (seed {q.seed})")
+    verdict_cache.store(disk_key, *_QUALIFIED[key])
     return _QUALIFIED[key]
 
 

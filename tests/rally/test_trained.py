@@ -323,6 +323,27 @@ def test_shipped_task_policy_becomes_the_default_only_if_it_rallies(ckpts, tmp_p
     assert r.meta["players"][1]["checkpoint"] == str(ckpts["b"]) and "note" not in r.meta["players"][1]
 
 
+def test_qualifying_verdict_is_reused_from_disk_by_a_new_process(ckpts, tmp_path, monkeypatch):
+    from lma_core.rally import generate as gen
+
+    monkeypatch.setenv("LMA_CACHE_DIR", str(tmp_path / "cache"))
+    preset = _preset(tmp_path, ckpts["a"])
+    first = generate_rally("table_tennis", seconds=0.5, seed=0, preset=preset).meta["players"][0]["note"]
+    assert "did not qualify" in first and (tmp_path / "cache" / "qualify_verdicts.json").is_file()
+    monkeypatch.setattr(gen, "_QUALIFIED", {})  # what a new process starts with
+
+    def no_rally(*a, **k):
+        raise AssertionError("the qualifying rally ran again")
+
+    real = gen.generate_rally
+    monkeypatch.setattr(gen, "generate_rally", no_rally)
+    assert real("table_tennis", seconds=0.5, seed=0, preset=preset).meta["players"][0]["note"] == first
+    # other qualifying settings are another verdict: the rally runs again
+    monkeypatch.setattr(gen, "_QUALIFIED", {})
+    with pytest.raises(AssertionError, match="ran again"):
+        real("table_tennis", seconds=0.5, seed=0, preset=_preset(tmp_path, ckpts["a"], seed=1))
+
+
 def test_shipped_presets_rally_if_present():
     """Whatever presets/rally.toml prefers and presets/weights/ holds decides the default: if the
     lead's trained table-tennis task policy ships, a default rally plays it or says why not."""
