@@ -34,11 +34,8 @@ def _stick_frames(rally: "Rally") -> list[int]:
 
 
 def write_preview(rally: "Rally", path: str | Path) -> Path:
-    """Render the overview PNG (matplotlib, no display needed)."""
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
+    """Render the overview PNG (matplotlib's object API: no pyplot, no display, no global state)."""
+    from matplotlib.figure import Figure
     from matplotlib.patches import Rectangle
 
     path = Path(path)
@@ -46,7 +43,8 @@ def write_preview(rally: "Rally", path: str | Path) -> Path:
     scene = scene_config_for(rally.meta)
     L, W, H = scene.length / 2, scene.width / 2, scene.surface_height
     s = rally.summary()
-    fig, (top, side) = plt.subplots(1, 2, figsize=(13, 5.2), gridspec_kw={"width_ratios": [1.15, 1]})
+    fig = Figure(figsize=(13, 5.2))
+    top, side = fig.subplots(1, 2, gridspec_kw={"width_ratios": [1.15, 1]})
     t = np.arange(rally.num_frames) / rally.fps
 
     top.add_patch(Rectangle((-L, -W), 2 * L, 2 * W, facecolor="#1f4e79" if scene.kind == "table" else "#2e6b4d",
@@ -98,5 +96,4 @@ def write_preview(rally: "Rally", path: str | Path) -> Path:
                  + ("" if s["mean_landing_error_m"] is None else f", shot error {s['mean_landing_error_m'] * 100:.0f} cm"))
     fig.tight_layout()
     fig.savefig(path, dpi=DPI)
-    plt.close(fig)
     return path

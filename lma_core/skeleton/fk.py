@@ -62,7 +62,8 @@ def forward_kinematics(
     if off.shape[-2:] != (smpl.NUM_JOINTS, 3):
         raise ValueError(f"offsets must be (..., 24, 3), got {tuple(off.shape)}")
     root_trans = torch.as_tensor(root_trans, dtype=local_quats.dtype, device=local_quats.device)
-    batch = torch.broadcast_shapes(local_quats.shape[:-2], root_trans.shape[:-1], off.shape[:-2])
+    # numpy's shape rule is torch's; torch.broadcast_shapes imports torch._refs (+sympy, ~0.5 s) on first use
+    batch = np.broadcast_shapes(tuple(local_quats.shape[:-2]), tuple(root_trans.shape[:-1]), tuple(off.shape[:-2]))
     local_quats = local_quats.expand(*batch, smpl.NUM_JOINTS, 4)
     glob_q: list[Tensor] = []
     glob_p: list[Tensor] = []
