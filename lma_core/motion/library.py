@@ -45,6 +45,16 @@ FRAME_ARRAYS: dict[str, tuple[int, ...]] = {
 }
 """Per-frame arrays of a library and the shape of one frame."""
 
+SAMPLE_KEYS = (*FRAME_ARRAYS, "root_rot", "qpos", "qvel")
+"""What :meth:`MotionLibrary.sample` returns."""
+
+_SAMPLE_NEEDS: dict[str, set[str]] = {
+    "dof_pos": {"local_rot"}, "root_rot": {"body_rot"},
+    "qpos": {"root_pos", "body_rot", "root_rot", "local_rot", "dof_pos"},
+    "qvel": {"body_rot", "root_rot", "body_vel", "body_ang_vel", "dof_vel"},
+}
+"""Entries a sampled entry is computed from (dof_pos decomposes the slerped local rotations)."""
+
 QUAT_ARRAYS = ("local_rot", "body_rot")
 ANGLE_ARRAYS = ("dof_pos",)
 
@@ -239,7 +249,8 @@ class MotionLibrary:
         return self._torch[key]
 
     def sample(self, clip_ids: Tensor, times: Tensor, *, device: torch.device | str | None = None,
-               dtype: torch.dtype = torch.float32, check_ids: bool = True) -> dict[str, Tensor]:
+               dtype: torch.dtype = torch.float32, check_ids: bool = True,
+               keys: Sequence[str] | None = None) -> dict[str, Tensor]:
         """Reference state of clips ``clip_ids (B,)`` at ``times (B,)`` seconds, interpolated between frames.
 
         Times are clamped to each clip's span. Quaternions are slerped, angles interpolated along
@@ -251,6 +262,9 @@ class MotionLibrary:
         Runs on ``device`` (default: that of ``clip_ids``) against a copy of the library made
         there once. ``check_ids=False`` skips the range check of the ids, which reads two numbers
         back to the host: for callers on a GPU that validated their ids once (the tracking env).
+        ``keys`` limits the result to those entries (and computes only what they need, with the
+        same operations, so each value is bit-identical to the full sample's): the tracking env
+        asks for the body state alone at most calls, skipping the slerp and hinge decomposition.
         """
         device = device if device is not None else clip_ids.device
         t = self._on(device, dtype)
@@ -264,8 +278,16 @@ class MotionLibrary:
         f1 = torch.minimum(f0 + 1, frames - 1)
         u = (x - f0.to(torch.float64)).to(dtype)
         g0, g1 = t["clip_start"][ids] + f0, t["clip_start"][ids] + f1
+        want = set(SAMPLE_KEYS if keys is None else keys)
+        if not want <= set(SAMPLE_KEYS):
+            raise LmaError(f"unknown sample keys {sorted(want - set(SAMPLE_KEYS))}; known: {', '.join(SAMPLE_KEYS)}")
+        need = set(want)
+        for k in want:
+            need |= _SAMPLE_NEEDS.get(k, set())
         out: dict[str, Tensor] = {}
         for k, v in self.arrays.items():
+            if k not in need:
+                continue
             a, b = t[k][g0], t[k][g1]
             w = u.reshape(-1, *([1] * (a.dim() - 1)))
             if k in QUAT_ARRAYS:
@@ -276,18 +298,21 @@ class MotionLibrary:
                 out[k] = a + (b - a) * w
         # Angles interpolated linearly between frames drift from the slerped rotation; decompose the
         # rotation itself and keep the branch nearest the interpolated angles (qpos == local_rot).
-        lin = out["dof_pos"].reshape(-1, 23, 3)
-        exact = fk.local_quat_to_dof(out["local_rot"]).reshape(-1, 23, 3)
-        alt = _alt_branch(exact)
-        d0 = wrap_angle(exact - lin).abs().sum(-1, keepdim=True)
-        d1 = wrap_angle(alt - lin).abs().sum(-1, keepdim=True)
-        out["dof_pos"] = torch.where(d1 < d0, alt, exact).reshape(-1, 69)
-        root_q = out["body_rot"][:, 0]
-        out["root_rot"] = root_q
-        out["qpos"] = torch.cat([out["root_pos"], root_q, out["dof_pos"]], dim=-1)
-        ang_local = quat_rotate(quat_conj(root_q), out["body_ang_vel"][:, 0])
-        out["qvel"] = torch.cat([out["body_vel"][:, 0], ang_local, out["dof_vel"]], dim=-1)
-        return out
+        if "dof_pos" in need:
+            lin = out["dof_pos"].reshape(-1, 23, 3)
+            exact = fk.local_quat_to_dof(out["local_rot"]).reshape(-1, 23, 3)
+            alt = _alt_branch(exact)
+            d0 = wrap_angle(exact - lin).abs().sum(-1, keepdim=True)
+            d1 = wrap_angle(alt - lin).abs().sum(-1, keepdim=True)
+            out["dof_pos"] = torch.where(d1 < d0, alt, exact).reshape(-1, 69)
+        if "root_rot" in need:
+            out["root_rot"] = out["body_rot"][:, 0]
+        if "qpos" in need:
+            out["qpos"] = torch.cat([out["root_pos"], out["root_rot"], out["dof_pos"]], dim=-1)
+        if "qvel" in need:
+            ang_local = quat_rotate(quat_conj(out["root_rot"]), out["body_ang_vel"][:, 0])
+            out["qvel"] = torch.cat([out["body_vel"][:, 0], ang_local, out["dof_vel"]], dim=-1)
+        return out if keys is None else {k: out[k] for k in keys}
 
     def save(self, path: str | Path, compressed: bool = True) -> Path:
         """Write the library as one ``.npz`` (float32 frames, JSON strings, no pickle)."""

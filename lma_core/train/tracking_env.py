@@ -33,6 +33,9 @@ from lma_core.train.config import TrackingEnvConfig
 from lma_core.train.tracking import (REF_FEATURES_PER_FRAME, BodyState, mpjpe_mm, reference_features, too_far,
                                      tracking_reward)
 
+_BODY_KEYS = ("body_pos", "body_rot", "body_vel", "body_ang_vel")
+"""Reference entries the reward and the imitation observation read."""
+
 ACT_DIM = 69
 
 
@@ -105,9 +108,13 @@ class TrackingEnv:
         return out
 
     # --- reference and state --------------------------------------------------------------
-    def _ref(self, clip: Tensor, t: Tensor) -> dict[str, Tensor]:
+    def _ref(self, clip: Tensor, t: Tensor, keys: tuple[str, ...] | None = None) -> dict[str, Tensor]:
         t = torch.minimum(t, self.durations[clip])
-        return self.lib.sample(clip, t) if self._check_ids else self.lib.sample(clip, t, check_ids=False)
+        return self.lib.sample(clip, t, check_ids=self._check_ids, keys=keys)
+
+    def _ref_body(self, clip: Tensor, t: Tensor) -> BodyState:
+        """The reference bodies alone (no slerp of local rotations, no hinge decomposition)."""
+        return self._ref_state(self._ref(clip, t, _BODY_KEYS))
 
     def _ref_state(self, r: dict[str, Tensor]) -> BodyState:
         return BodyState(r["body_pos"].float(), r["body_rot"].float(), r["body_vel"].float(), r["body_ang_vel"].float())
@@ -120,10 +127,14 @@ class TrackingEnv:
     def _time(self) -> Tensor:
         return self.t0 + self.steps.to(torch.float64) * self.dt
 
-    def _obs(self, cur: BodyState) -> Tensor:
+    def _obs(self, cur: BodyState, ids: Tensor | None = None) -> Tensor:
+        """Observations of every world, or of worlds ``ids`` only (rows computed identically)."""
+        clip, t = self.clip, self._time()
+        if ids is not None:
+            cur = BodyState(cur.pos[ids], cur.quat[ids], cur.linvel[ids], cur.angvel[ids])
+            clip, t = clip[ids], t[ids]
         s = proprio_obs(cur.pos, cur.quat, cur.linvel, cur.angvel)
-        feats = [reference_features(cur, self._ref_state(self._ref(self.clip, self._time() + k * self.dt)))
-                 for k in range(1, self.cfg.future_frames + 1)]
+        feats = [reference_features(cur, self._ref_body(clip, t + k * self.dt)) for k in range(1, self.cfg.future_frames + 1)]
         return torch.cat([s, *feats], -1)
 
     def _reset_ids(self, ids: Tensor) -> None:
@@ -144,7 +155,7 @@ class TrackingEnv:
         t0 = t0.to(self.device, torch.float64)
         self.clip[ids], self.t0[ids] = clip, t0
         self.steps[ids], self.err_sum[ids] = 0, 0.0
-        r = self._ref(clip, t0)
+        r = self._ref(clip, t0, ("qpos", "qvel"))
         qpos = r["qpos"].to(torch.float64).clone()  # MuJoCo convention: root pos, quat, 69 hinges
         qpos[:, 2] += self.cfg.init_ground_margin
         qvel = r["qvel"].to(torch.float64)  # root linear (world), angular (pelvis frame), hinges
@@ -158,7 +169,7 @@ class TrackingEnv:
 
     def next_reference_dof(self) -> Tensor:
         """dof_pos of the reference frame the next step aims at ``[N, 69]``."""
-        return self._ref(self.clip, self._time() + self.dt)["dof_pos"].to(torch.float64)
+        return self._ref(self.clip, self._time() + self.dt, ("dof_pos",))["dof_pos"].to(torch.float64)
 
     def to_absolute(self, action: Tensor, mode: str | None = None) -> Tensor:
         """The absolute action (PD target / scale) equivalent to ``action`` given in ``mode``."""
@@ -179,7 +190,7 @@ class TrackingEnv:
         self.backend.step(self.targets(action).unsqueeze(1))
         self.steps += 1
         cur = self._sim_state()
-        ref = self._ref_state(self._ref(self.clip, self._time()))
+        ref = self._ref_body(self.clip, self._time())
         reward, _ = tracking_reward(cur, ref, self.w, self.k)
         # branch-free (no host sync): a world with a non-finite body or flagged unstable fails with reward 0
         bad = ~torch.isfinite(cur.pos).reshape(self.num_envs, -1).all(-1) | self.backend.state().unstable.to(self.device).bool()
@@ -200,7 +211,7 @@ class TrackingEnv:
             info["final_obs"] = obs.clone()
             self._reset_ids(ids)
             obs = obs.clone()
-            obs[ids] = self._obs(self._sim_state())[ids]
+            obs[ids] = self._obs(self._sim_state(), ids)
         return obs, reward.float(), fail, trunc, info
 
 
@@ -233,7 +244,7 @@ def evaluate_tracking(env: TrackingEnv, policy, clip_ids: Tensor) -> dict[str, f
             env.backend.step(env.targets(policy(obs)).unsqueeze(1))
             env.steps += 1
             cur = env._sim_state()
-            ref = env._ref_state(env._ref(env.clip, env._time()))
+            ref = env._ref_body(env.clip, env._time())
             fail = (too_far(cur.pos.nan_to_num(1e3), ref.pos, env.cfg.termination_distance)
                     | env.backend.state().unstable.to(dev).bool())
             e += torch.where(alive, mpjpe_mm(cur.pos.nan_to_num(0.0), ref.pos).to(torch.float64), 0.0)

@@ -124,6 +124,23 @@ def test_sample_interpolates_between_frames_and_clamps() -> None:
         lib.clip_index("aa")
 
 
+def test_sampling_a_subset_of_keys_gives_the_full_samples_values_bit_for_bit() -> None:
+    from lma_core.motion.library import SAMPLE_KEYS
+
+    lib = build_library([_clip("a"), _clip("b", frames=31, seed=2)])
+    g = torch.Generator().manual_seed(3)
+    ids, t = torch.randint(0, 2, (40,), generator=g), torch.rand(40, generator=g, dtype=torch.float64) * 3.2
+    full = lib.sample(ids, t)
+    assert sorted(full) == sorted(SAMPLE_KEYS)
+    for keys in (("body_pos", "body_rot", "body_vel", "body_ang_vel"), ("dof_pos",), ("qpos", "qvel"), ("root_rot",)):
+        part = lib.sample(ids, t, keys=keys)
+        assert tuple(part) == keys
+        for k in keys:
+            assert torch.equal(part[k], full[k]), k
+    with pytest.raises(LmaError, match=r"unknown sample keys \['nope'\]"):
+        lib.sample(ids, t, keys=("body_pos", "nope"))
+
+
 def test_save_load_and_wrong_files(tmp_path: Path) -> None:
     lib = build_library([_clip("walk", frames=20)])
     p = lib.save(tmp_path / "lib.npz")

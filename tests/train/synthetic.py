@@ -46,8 +46,10 @@ class SyntheticLibrary:
         pos, quat = forward_kinematics(local, root)
         return dof, pos, quat_normalize(quat), root
 
-    def sample(self, clip_ids: torch.Tensor, times: torch.Tensor) -> dict[str, torch.Tensor]:
-        """Reference at ``times`` (s) of ``clip_ids``, interpolated from the table."""
+    def sample(self, clip_ids: torch.Tensor, times: torch.Tensor, *, check_ids: bool = True,
+               keys=None) -> dict[str, torch.Tensor]:
+        """Reference at ``times`` (s) of ``clip_ids``, interpolated from the table (``keys``: a
+        subset, as ``MotionLibrary.sample``)."""
         n = self.table["dof_pos"].shape[1]
         x = (times.to(torch.float64) * self.hz).clamp(0, n - 1)
         i0 = x.floor().long().clamp(max=n - 2)
@@ -62,7 +64,7 @@ class SyntheticLibrary:
             elif k == "qpos":
                 v = torch.cat([v[:, :3], quat_normalize(v[:, 3:7]), v[:, 7:]], -1)
             out[k] = v
-        return out
+        return out if keys is None else {k: out[k] for k in keys}
 
     def clip_index(self, name: str) -> int:
         """Index of a clip by name (``<kind>_<i>``)."""

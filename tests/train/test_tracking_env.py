@@ -67,6 +67,18 @@ def test_cpu_env_reproduces_the_observations_from_before_the_device_work():
             np.testing.assert_allclose(got[k], want[k], rtol=1e-5, atol=1e-5, err_msg=k)
 
 
+def test_observations_of_some_worlds_are_those_rows_of_all_worlds():
+    # the env observes only the worlds it reset; their rows must be what observing all gives
+    env = _env()
+    env.reset()
+    for t in range(3):
+        env.step(_action(t))
+    cur = env._sim_state()
+    every = env._obs(cur)
+    for ids in (torch.tensor([1]), torch.tensor([0, 2]), torch.arange(3)):
+        assert torch.equal(env._obs(cur, ids), every[ids])
+
+
 def test_env_state_lives_on_the_backend_device():
     env = _env()
     for name in ("clip", "t0", "steps", "err_sum", "durations", "allowed", "scale"):
