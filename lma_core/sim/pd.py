@@ -24,6 +24,15 @@ def action_scale_vector(cfg: HumanoidConfig | None = None) -> np.ndarray:
     return np.array([scale[n] for n in dof_names()], dtype=np.float64)
 
 
+def damping_lag_vector(cfg: HumanoidConfig | None = None) -> np.ndarray:
+    """The (69,) ratio (kd + joint damping) / kp per hinge, in body order: the seconds by which a
+    PD whose damping opposes the joint velocity lags a target moving at constant speed."""
+    cfg = cfg or HumanoidConfig()
+    gains = cfg.gains()
+    return np.array([(gains[n.rsplit("_", 1)[0]][1] + cfg.joint_damping) / gains[n.rsplit("_", 1)[0]][0]
+                     for n in dof_names()], dtype=np.float64)
+
+
 def action_to_target(a: ArrayT, cfg: HumanoidConfig | None = None, scale: ArrayT | None = None) -> ArrayT:
     """Map actions (..., 69) in [-1, 1] to PD targets (rad); numpy or torch, any leading dims.
 

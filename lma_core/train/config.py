@@ -124,6 +124,12 @@ class TrackingEnvConfig:
     """PD target = scale * a ("absolute", PHC) or the next reference dof_pos + scale * a
     ("reference_residual": a zero policy already follows the clip kinematically, so a small CPU
     run only has to learn balance; the prior is still distilled to absolute actions)."""
+    velocity_feedforward: float = 0.0
+    """Gain g of a velocity lead added to the reference in "reference_residual" mode: the PD target
+    is dof_ref + g (kd / kp) dof_vel_ref + scale * a. The PD's damping acts against the joint's
+    velocity, so a PD chasing a moving target lags it by (kd / kp) dof_vel (0.1 s x velocity with
+    PHC's gains); g = 1 cancels that lag in steady state, so the zero policy follows fast clips
+    further before the policy has learned to lead them."""
     w_pos: float = 0.5
     """Reward weight of body positions."""
     k_pos: float = 100.0

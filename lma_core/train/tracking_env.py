@@ -28,7 +28,7 @@ from torch import Tensor
 from lma_core.errors import LmaError
 from lma_core.motion.library import MotionLibrary
 from lma_core.sim.observations import PROPRIO_DIM, proprio_obs
-from lma_core.sim.pd import action_scale_vector
+from lma_core.sim.pd import action_scale_vector, damping_lag_vector
 from lma_core.train.config import TrackingEnvConfig
 from lma_core.train.tracking import (REF_FEATURES_PER_FRAME, BodyState, mpjpe_mm, reference_features, too_far,
                                      tracking_reward)
@@ -66,6 +66,8 @@ class TrackingEnv:
         self.steps = torch.zeros(N, dtype=torch.long, device=dev)
         self.err_sum = torch.zeros(N, dtype=torch.float64, device=dev)
         self.scale = torch.as_tensor(action_scale_vector(), dtype=torch.float64).to(dev)
+        self.lead = torch.as_tensor(cfg.velocity_feedforward * damping_lag_vector(), dtype=torch.float64).to(dev)
+        """Seconds of reference velocity added to the residual mode's reference target (per hinge)."""
         self.w = (cfg.w_pos, cfg.w_rot, cfg.w_vel, cfg.w_ang)
         self.k = (cfg.k_pos, cfg.k_rot, cfg.k_vel, cfg.k_ang)
         self.reset_counters()
@@ -168,8 +170,12 @@ class TrackingEnv:
         return self._obs(self._sim_state())
 
     def next_reference_dof(self) -> Tensor:
-        """dof_pos of the reference frame the next step aims at ``[N, 69]``."""
-        return self._ref(self.clip, self._time() + self.dt, ("dof_pos",))["dof_pos"].to(torch.float64)
+        """The hinge targets of the reference frame the next step aims at ``[N, 69]``: its dof_pos,
+        plus ``velocity_feedforward`` x (kd / kp) x its dof_vel when that is set."""
+        if not self.cfg.velocity_feedforward:
+            return self._ref(self.clip, self._time() + self.dt, ("dof_pos",))["dof_pos"].to(torch.float64)
+        r = self._ref(self.clip, self._time() + self.dt, ("dof_pos", "dof_vel"))
+        return r["dof_pos"].to(torch.float64) + self.lead * r["dof_vel"].to(torch.float64)
 
     def to_absolute(self, action: Tensor, mode: str | None = None) -> Tensor:
         """The absolute action (PD target / scale) equivalent to ``action`` given in ``mode``."""
