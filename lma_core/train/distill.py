@@ -82,6 +82,10 @@ class PriorTrainer:
         if cfg.env.action_mode != "absolute":
             raise InputFileError("prior preset", "env.action_mode must be 'absolute': the prior outputs absolute actions")
         self.teacher_mode = self.teacher_meta["arch"].get("action_mode", "absolute")
+        teacher_env = self.teacher_meta.get("config", {}).get("env", {})
+        self.teacher_feedforward = float(self.teacher_meta["arch"].get("velocity_feedforward",
+                                                                       teacher_env.get("velocity_feedforward", 0.0)))
+        """The teacher's reference velocity lead (its absolute actions include it)."""
         self.train_ids, self.holdout_ids = split_clips(self.library, cfg.env.holdout_clips)
         if self.holdout is not None:
             self.holdout_ids = torch.arange(self.holdout.num_clips)
@@ -127,7 +131,7 @@ class PriorTrainer:
         with torch.no_grad():
             for t in range(T):
                 obs_b[t], start_b[t] = self.obs, self.start
-                a_teacher = env.to_absolute(self.teacher(self.obs), self.teacher_mode).float()
+                a_teacher = env.to_absolute(self.teacher(self.obs), self.teacher_mode, self.teacher_feedforward).float()
                 act_b[t] = a_teacher
                 if student_drives:
                     s, ref = self._split(self.obs)
@@ -189,7 +193,7 @@ class PriorTrainer:
             res = evaluate_tracking(env, student, ids)
             out.update({f"eval/{name}_{k}": v for k, v in res.items()})
             if teacher_first:
-                teacher = lambda obs, e=env: e.to_absolute(self.teacher(obs), self.teacher_mode).float()  # noqa: E731
+                teacher = lambda obs, e=env: e.to_absolute(self.teacher(obs), self.teacher_mode, self.teacher_feedforward).float()  # noqa: E731
                 res_t = evaluate_tracking(env, teacher, ids)
                 self._teacher_eval.update({f"eval/teacher_{name}_{k}": v for k, v in res_t.items()})
         out.update(self._teacher_eval)

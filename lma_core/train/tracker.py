@@ -157,7 +157,7 @@ class TrackerTrainer:
                 "actor_hidden": list(self.cfg.net.actor_hidden), "critic_hidden": list(self.cfg.net.critic_hidden),
                 "activation": self.cfg.net.activation, "obs_clip": self.cfg.ppo.obs_clip,
                 "future_frames": self.cfg.env.future_frames, "control_dt": self.env.dt,
-                "action_mode": self.cfg.env.action_mode}
+                "action_mode": self.cfg.env.action_mode, "velocity_feedforward": self.cfg.env.velocity_feedforward}
 
     def meta(self) -> dict[str, Any]:
         """JSON part of a checkpoint."""

@@ -66,8 +66,8 @@ class TrackingEnv:
         self.steps = torch.zeros(N, dtype=torch.long, device=dev)
         self.err_sum = torch.zeros(N, dtype=torch.float64, device=dev)
         self.scale = torch.as_tensor(action_scale_vector(), dtype=torch.float64).to(dev)
-        self.lead = torch.as_tensor(cfg.velocity_feedforward * damping_lag_vector(), dtype=torch.float64).to(dev)
-        """Seconds of reference velocity added to the residual mode's reference target (per hinge)."""
+        self._lag = torch.as_tensor(damping_lag_vector(), dtype=torch.float64).to(dev)
+        """kd / kp per hinge: the PD's lag (s) behind a target moving at constant speed."""
         self.w = (cfg.w_pos, cfg.w_rot, cfg.w_vel, cfg.w_ang)
         self.k = (cfg.k_pos, cfg.k_rot, cfg.k_vel, cfg.k_ang)
         self.reset_counters()
@@ -169,19 +169,22 @@ class TrackingEnv:
         self._reset_ids(torch.arange(self.num_envs, device=self.device))
         return self._obs(self._sim_state())
 
-    def next_reference_dof(self) -> Tensor:
+    def next_reference_dof(self, feedforward: float | None = None) -> Tensor:
         """The hinge targets of the reference frame the next step aims at ``[N, 69]``: its dof_pos,
-        plus ``velocity_feedforward`` x (kd / kp) x its dof_vel when that is set."""
-        if not self.cfg.velocity_feedforward:
+        plus ``feedforward`` (default: this env's ``velocity_feedforward``) x (kd / kp) x its dof_vel."""
+        g = self.cfg.velocity_feedforward if feedforward is None else feedforward
+        if not g:
             return self._ref(self.clip, self._time() + self.dt, ("dof_pos",))["dof_pos"].to(torch.float64)
         r = self._ref(self.clip, self._time() + self.dt, ("dof_pos", "dof_vel"))
-        return r["dof_pos"].to(torch.float64) + self.lead * r["dof_vel"].to(torch.float64)
+        return r["dof_pos"].to(torch.float64) + g * self._lag * r["dof_vel"].to(torch.float64)
 
-    def to_absolute(self, action: Tensor, mode: str | None = None) -> Tensor:
-        """The absolute action (PD target / scale) equivalent to ``action`` given in ``mode``."""
+    def to_absolute(self, action: Tensor, mode: str | None = None, feedforward: float | None = None) -> Tensor:
+        """The absolute action (PD target / scale) equivalent to ``action`` given in ``mode`` with
+        the velocity ``feedforward`` it was trained with (defaults: this env's; distillation passes
+        the teacher's)."""
         a = action.to(self.device, torch.float64).clamp(-1.0, 1.0)
         if (mode or self.cfg.action_mode) == "reference_residual":
-            a = a + self.next_reference_dof() / self.scale
+            a = a + self.next_reference_dof(feedforward) / self.scale
         return a
 
     def targets(self, action: Tensor) -> Tensor:

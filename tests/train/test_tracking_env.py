@@ -14,7 +14,6 @@ on the observations, 3e-7 on the rewards over these 6 steps).
 
 from __future__ import annotations
 
-import dataclasses
 
 from pathlib import Path
 
@@ -83,19 +82,23 @@ def test_observations_of_some_worlds_are_those_rows_of_all_worlds():
 
 def test_velocity_feedforward_leads_the_reference_by_the_damping_lag():
     from lma_core.sim.pd import damping_lag_vector
+    from lma_core.train.tracker import make_env
 
-    plain, lead = _env(), _env()
-    lead.cfg = dataclasses.replace(lead.cfg, velocity_feedforward=1.0)
-    lead.lead = torch.as_tensor(damping_lag_vector(), dtype=torch.float64)
+    plain = _env()
+    lead = make_env(from_dict(TrackingEnvConfig, {**CFG, "velocity_feedforward": 1.0}), 3,
+                    SyntheticLibrary(("wave", "stand"), 1.0), seed=7)
     for e in (plain, lead):
         e.reset()
     a = _action(0)
     ref = plain._ref(plain.clip, plain._time() + plain.dt)
-    want = plain.targets(a) + lead.lead * ref["dof_vel"].to(torch.float64)
+    lag = torch.as_tensor(damping_lag_vector(), dtype=torch.float64)
+    want = plain.targets(a) + lag * ref["dof_vel"].to(torch.float64)
     torch.testing.assert_close(lead.targets(a), want, rtol=0, atol=1e-12)
     assert lead.targets(a).sub(plain.targets(a)).abs().max() > 1e-3  # the clips move: the lead is not nothing
-    # the absolute action the prior is distilled to asks for the same target
+    # the absolute action the prior is distilled to asks for the same target, also from an env
+    # without the lead that is told the teacher's gain (distillation's case)
     torch.testing.assert_close(lead.to_absolute(a) * lead.scale, lead.targets(a), rtol=0, atol=1e-12)
+    torch.testing.assert_close(plain.to_absolute(a, "reference_residual", 1.0), lead.to_absolute(a), rtol=0, atol=1e-12)
 
 
 def test_env_state_lives_on_the_backend_device():

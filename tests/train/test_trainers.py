@@ -23,21 +23,25 @@ def _tracker_cfg(**env):
 
 
 def test_tracker_then_prior_end_to_end(tmp_path):
-    from lma_core.train.distill import load_prior, train_prior
+    from lma_core.train.distill import PriorTrainer, load_prior, train_prior
     from lma_core.train.tracker import load_tracker, train_tracker
 
     lib = SyntheticLibrary(("wave", "stand"), 1.0)
-    s = train_tracker(_tracker_cfg(action_mode="reference_residual", holdout_clips=["stand_1"]), tmp_path / "tr", library=lib)
+    s = train_tracker(_tracker_cfg(action_mode="reference_residual", velocity_feedforward=1.0, holdout_clips=["stand_1"]),
+                      tmp_path / "tr", library=lib)
     assert s["env_steps"] == 64
     for k in ("eval/train_success", "eval/train_mpjpe_mm", "eval/train_progress", "eval/holdout_success"):
         assert k in s["final_eval"], k
     pol, meta = load_tracker(tmp_path / "tr" / "final.json")
     assert meta["arch"]["action_mode"] == "reference_residual" and pol(torch.zeros(2, 934)).shape == (2, 69)
+    assert meta["arch"]["velocity_feedforward"] == 1.0
 
     pcfg = from_dict(PriorConfig, {"distill": {"horizon": 8, "epochs": 1, "minibatch_size": 16, "lr": 1e-4,
                                                "eval_prior_s": 0.5},
                                    "vae": {"encoder_hidden": [32], "decoder_hidden": [32], "prior_hidden": [32]},
                                    "env": {**TINY_ENV, "holdout_clips": ["stand_1"]}, "run": TINY_RUN})
+    # the student learns the teacher's absolute targets, velocity lead included
+    assert PriorTrainer(pcfg, tmp_path / "tr" / "final.json", library=lib).teacher_feedforward == 1.0
     s = train_prior(pcfg, tmp_path / "tr" / "final.json", tmp_path / "pr", library=lib)
     ev = s["final_eval"]
     for k in ("eval/train_success", "eval/teacher_train_success", "eval/kl", "eval/prior_fall_rate",
