@@ -27,6 +27,7 @@ import typing
 from pathlib import Path
 from typing import Any, Literal, TypeVar, get_args, get_origin, get_type_hints
 
+from lma_core.atomic import write_bytes_atomic
 from lma_core.errors import ConfigError
 
 T = TypeVar("T")
@@ -194,5 +195,5 @@ def dump_resolved(cfg: Any, path: str | Path) -> Path:
     """Write the resolved config as JSON beside an output, so every result says how it was made."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(to_dict(cfg), indent=2, sort_keys=True) + "\n", encoding="utf-8")
+    write_bytes_atomic(path, (json.dumps(to_dict(cfg), indent=2, sort_keys=True) + "\n").encode("utf-8"))
     return path

@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import torch
 
+from lma_core.atomic import write_bytes_atomic
 from lma_core.skeleton.rotations import quat_to_matrix, rot_zup_to_yup
 from lma_core.skeleton.smpl import BODY_NAMES, BODY_PARENTS, zup_to_yup
 
@@ -108,7 +109,7 @@ def write_bvh(rally: "Rally", directory: str | Path, *, fps: float | None = None
     paths = []
     for k in range(rally.num_players):
         path = directory / f"{stem}{k}.bvh"
-        path.write_text(bvh_text(rally.offsets[k], motion.root_pos[:, k], motion.local_quat[:, k], motion.fps),
-                        encoding="utf-8")
+        text = bvh_text(rally.offsets[k], motion.root_pos[:, k], motion.local_quat[:, k], motion.fps)
+        write_bytes_atomic(path, text.encode("utf-8"))
         paths.append(path)
     return paths

@@ -12,6 +12,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from lma_core.atomic import atomic_path
 from lma_core.export.usd_scene import scene_config_for
 from lma_core.skeleton.smpl import BODY_PARENTS
 
@@ -95,5 +96,6 @@ def write_preview(rally: "Rally", path: str | Path) -> Path:
                  f"{s['bounces']} bounces, {len(s['faults'])} faults"
                  + ("" if s["mean_landing_error_m"] is None else f", shot error {s['mean_landing_error_m'] * 100:.0f} cm"))
     fig.tight_layout()
-    fig.savefig(path, dpi=DPI)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=DPI, format=path.suffix.lstrip(".") or "png")
     return path

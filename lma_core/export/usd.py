@@ -25,6 +25,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from pxr import Gf, Sdf, Usd, UsdGeom, UsdSkel, Vt
 
+from lma_core.atomic import atomic_path
 from lma_core.export.proxy import proxy_mesh
 from lma_core.export.resample import Motion, resample
 from lma_core.export.usd_scene import build_scene, scene_config_for
@@ -192,10 +193,14 @@ def write_usd(rally: "Rally", path: str | Path, *, fps: float | None = None,
     ``smpl_model`` names a model file (shaped with each player's betas).
     """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     motion = resample(rally, fps)
     scene = scene_config_for(rally.meta)
-    stage = Usd.Stage.CreateNew(str(path))
+    with atomic_path(path) as tmp:  # the previous file survives a failed or killed export
+        _write_stage(Usd.Stage.CreateNew(str(tmp)), rally, motion, scene, smpl_model)
+    return path
+
+
+def _write_stage(stage: Usd.Stage, rally: "Rally", motion, scene, smpl_model: str | Path | None) -> None:
     root = setup_stage(stage, motion.fps, motion.num_frames).GetPath()
     build_scene(stage, root.AppendChild("Scene"), scene)
     for k in range(rally.num_players):
@@ -207,7 +212,6 @@ def write_usd(rally: "Rally", path: str | Path, *, fps: float | None = None,
                                                           "seed": str(rally.meta.get("seed")),
                                                           "format_version": int(rally.meta.get("version", 1))}}
     stage.GetRootLayer().Save()
-    return path
 
 
 def _body_mesh(rally: "Rally", player: int, smpl_model: str | Path | None) -> dict[str, np.ndarray]:

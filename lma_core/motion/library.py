@@ -26,6 +26,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from lma_core.atomic import atomic_path
 from lma_core.errors import InputFileError, LmaError
 from lma_core.motion.amass import read_npz_dict
 from lma_core.motion.clip import SmplClip, continuous_quats
@@ -317,12 +318,11 @@ class MotionLibrary:
     def save(self, path: str | Path, compressed: bool = True) -> Path:
         """Write the library as one ``.npz`` (float32 frames, JSON strings, no pickle)."""
         path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
         doc = {k: np.asarray(v, dtype=np.float32) for k, v in self.arrays.items()}
         doc.update(format=np.array(FORMAT), format_version=np.array(FORMAT_VERSION, dtype=np.int64),
                    fps=np.array(self.fps), clip_start=self.clip_start, clip_frames=self.clip_frames,
                    names_json=np.array(json.dumps(self.names)), meta_json=np.array(json.dumps(self.meta, default=_json_default)))
-        with open(path, "wb") as fh:
+        with atomic_path(path) as tmp, open(tmp, "wb") as fh:
             (np.savez_compressed if compressed else np.savez)(fh, **doc)
         return path
 

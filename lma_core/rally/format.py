@@ -60,6 +60,7 @@ from typing import Any
 
 import numpy as np
 
+from lma_core.atomic import atomic_path
 from lma_core.errors import InputFileError
 from lma_core.skeleton.smpl import NUM_JOINTS
 
@@ -216,11 +217,10 @@ class Rally:
     def save(self, path: str | Path) -> Path:
         """Write the versioned ``.npz`` (fixed entry order and timestamps: same Rally, same bytes)."""
         path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
         meta = json.dumps({**self.meta, "format": FORMAT_NAME, "version": FORMAT_VERSION},
                           sort_keys=True, allow_nan=False)
         entries = {"meta": np.frombuffer(meta.encode("utf-8"), np.uint8), **self.arrays()}
-        with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED) as zf:
+        with atomic_path(path) as tmp, zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED) as zf:
             for name, arr in entries.items():
                 buf = io.BytesIO()
                 np.lib.format.write_array(buf, np.ascontiguousarray(arr), allow_pickle=False)

@@ -16,10 +16,11 @@ import hashlib
 import json
 import logging
 import os
-import tempfile
 import time
 from pathlib import Path
 from typing import Any
+
+from lma_core.atomic import write_bytes_atomic
 
 _log = logging.getLogger("lma_core.rally.verdict_cache")
 
@@ -96,14 +97,6 @@ def store(key: str, ok: bool, verdict: str) -> None:
         verdicts = dict(keep[-MAX_ENTRIES:])
     data = json.dumps({"format": FORMAT, "verdicts": verdicts}, indent=1, sort_keys=True) + "\n"
     try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp-", suffix=".json")
-        try:
-            with os.fdopen(fd, "w", encoding="utf-8") as f:
-                f.write(data)
-            os.replace(tmp, path)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
+        write_bytes_atomic(path, data.encode("utf-8"), fsync=False)
     except OSError as e:
         _log.warning("could not write the verdict cache %s (%s)", path, e)

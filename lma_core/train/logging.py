@@ -13,6 +13,8 @@ import csv
 import math
 from pathlib import Path
 
+from lma_core.atomic import atomic_path
+
 
 class MetricsLog:
     """Append-only CSV of scalar metrics (plus TensorBoard events when asked and available)."""
@@ -61,7 +63,7 @@ def truncate_after(path: str | Path, step: int) -> int:
         return 0
     rows = read_rows(path)
     keep = [r for r in rows if int(r["step"]) <= step]
-    with open(path, "w", newline="", encoding="utf-8") as f:
+    with atomic_path(path) as tmp, open(tmp, "w", newline="", encoding="utf-8") as f:  # a kill keeps the old log
         w = csv.writer(f)
         w.writerow(MetricsLog.HEADER)
         for r in keep:

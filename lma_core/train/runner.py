@@ -20,6 +20,7 @@ from typing import Any, Protocol
 
 import torch
 
+from lma_core.atomic import write_bytes_atomic
 from lma_core.errors import InputFileError
 from lma_core.sim.backend_factory import resolve_device
 from lma_core.train import checkpoint as ck
@@ -147,5 +148,5 @@ def run(trainer: Trainer, cfg: RunConfig, out_dir: str | Path, resume: bool = Fa
                "stopped_early": stop["flag"], "final_checkpoint": str(final),
                "best_checkpoint": str(out / "best.json") if (out / "best.json").is_file() else None,
                "curves": str(png) if png else None, "placements": placements, "last_metrics": m, "final_eval": final_eval}
-    (out / "summary.json").write_text(json.dumps(summary, indent=2, default=float) + "\n", encoding="utf-8")
+    write_bytes_atomic(out / "summary.json", (json.dumps(summary, indent=2, default=float) + "\n").encode("utf-8"))
     return summary
