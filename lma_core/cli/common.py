@@ -19,9 +19,14 @@ def print_json(doc: Any) -> None:
 
 @contextlib.contextmanager
 def user_errors() -> Iterator[None]:
-    """Show an LmaError as one red line and exit 2, instead of a traceback."""
+    """Show an LmaError as one red line and exit 2, instead of a traceback; Ctrl-C as one line
+    and exit 130 (typer would exit silently: the user should know nothing was lost)."""
     try:
         yield
     except LmaError as e:
         typer.secho(f"error: {e}", fg=typer.colors.RED, err=True)
         raise typer.Exit(2) from None
+    except KeyboardInterrupt:
+        typer.secho("interrupted: no file was left half-written (writes are atomic: a file being written "
+                    "keeps its previous version)", fg=typer.colors.YELLOW, err=True)
+        raise typer.Exit(130) from None

@@ -50,3 +50,19 @@ def test_lma_rally_bad_input_is_one_clean_line(tmp_path):
 def test_lma_rally_lists_methods():
     res = runner.invoke(app, ["rally", "--list-methods"])
     assert res.exit_code == 0 and res.stdout.startswith("scripted: ")
+
+
+def test_ctrl_c_during_export_is_one_line_and_keeps_the_previous_files(tmp_path, monkeypatch):
+    out = tmp_path / "r.usd"
+    assert runner.invoke(app, ["rally", "--seconds", "1", "--out", str(out), "--no-preview", "--no-bvh", *SCRIPTED]).exit_code == 0
+    before = {p.name: p.read_bytes() for p in tmp_path.iterdir()}
+
+    def interrupt(*a, **k):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(Rally, "save", interrupt)  # Ctrl-C after the USD, during the Rally file
+    res = runner.invoke(app, ["rally", "--seconds", "1", "--seed", "4", "--out", str(out), "--no-preview", "--no-bvh", *SCRIPTED])
+    assert res.exit_code == 130 and "Traceback" not in res.output
+    assert "interrupted: no file was left half-written" in res.output
+    assert (tmp_path / "r.npz").read_bytes() == before["r.npz"]  # the unfinished one keeps its previous version
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(before)
