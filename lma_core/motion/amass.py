@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from lma_core.errors import InputFileError
+from lma_core.npz_limits import check_npz_size
 from lma_core.motion.clip import SmplClip
 from lma_core.motion.floor import FloorConfig
 from lma_core.motion.smpl_pose import clip_from_pose_dict
@@ -25,6 +26,8 @@ def read_npz_dict(path: str | Path) -> dict[str, np.ndarray]:
     """All arrays of an npz (no pickle); object arrays are skipped, not loaded."""
     path = Path(path)
     out: dict[str, np.ndarray] = {}
+    if path.is_file():
+        check_npz_size(path, what=".npz of arrays")  # a zip bomb is refused before np.load inflates it
     try:
         z = np.load(path, allow_pickle=False)
     except FileNotFoundError:

@@ -62,6 +62,7 @@ import numpy as np
 
 from lma_core.atomic import atomic_path
 from lma_core.errors import InputFileError
+from lma_core.npz_limits import check_npz_size
 from lma_core.skeleton.smpl import NUM_JOINTS
 
 FORMAT_NAME = "lma.rally"
@@ -70,6 +71,11 @@ FORMAT_VERSION = 1
 """The version this code writes and the newest it reads."""
 OLDEST_READABLE_VERSION = 1
 """Files older than this cannot be read (no migration exists)."""
+
+MAX_ENTRIES = 256
+"""A Rally file with more archive entries is refused unread (hostile or foreign file)."""
+MAX_UNCOMPRESSED_BYTES = 2 * 2**30
+"""Nor one declaring more uncompressed bytes (a zip bomb): a 120 s rally holds ~15 MiB."""
 
 FAULT_KINDS = ("out", "own_side", "missed", "body", "wrong_player", "volley", "too_high", "out_of_play",
                "stalled", "fall")
@@ -320,6 +326,7 @@ def _read_npz(path: Path) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
         raise InputFileError(path, "no such Rally file")
     if not zipfile.is_zipfile(path):
         raise InputFileError(path, "not a Rally file: not an .npz (zip) archive")
+    check_npz_size(path, what="Rally file", max_entries=MAX_ENTRIES, max_bytes=MAX_UNCOMPRESSED_BYTES)
     try:
         with np.load(path, allow_pickle=False) as npz:
             data = {k: npz[k] for k in npz.files}

@@ -22,6 +22,7 @@ import scipy.sparse as sp
 import torch
 
 from lma_core.errors import InputFileError
+from lma_core.npz_limits import check_npz_size
 from lma_core.skeleton import smpl
 from lma_core.skeleton.fk import forward_kinematics
 from lma_core.skeleton.rotations import quat_to_matrix
@@ -156,7 +157,12 @@ def load_smpl_model(path: str | Path) -> SMPLModel:
     return _validate(path, {str(k): v for k, v in raw.items()})
 
 
+SMPL_MODEL_MAX_BYTES = 1 << 30
+"""An SMPL model .npz declaring more uncompressed bytes is refused unread (the real ones hold ~40 MB)."""
+
+
 def _read_npz(path: Path) -> dict[str, Any]:
+    check_npz_size(path, what="SMPL model", max_entries=256, max_bytes=SMPL_MODEL_MAX_BYTES)
     try:
         with np.load(path, allow_pickle=False) as z:
             return {k: z[k] for k in z.files}

@@ -91,6 +91,24 @@ def test_pickled_entries_are_refused(tmp_path):
         Rally.load(bad)
 
 
+def test_zip_bombs_and_entry_floods_are_refused_unread(tmp_path, monkeypatch):
+    import zipfile
+
+    import lma_core.rally.format as fmt
+
+    good = make_rally().save(tmp_path / "r.npz")
+    monkeypatch.setattr(fmt, "MAX_UNCOMPRESSED_BYTES", 1000)  # what a bomb declares, scaled down
+    with pytest.raises(InputFileError, match=r"r\.npz: Rally file declares \d+ MiB uncompressed, more than 0 MiB: refusing to inflate it"):
+        Rally.load(good)
+    monkeypatch.undo()
+    flood = tmp_path / "flood.npz"
+    with zipfile.ZipFile(flood, "w") as zf:
+        for i in range(fmt.MAX_ENTRIES + 1):
+            zf.writestr(f"e{i}.npy", b"")
+    with pytest.raises(InputFileError, match=r"flood\.npz: not a Rally file: 257 entries \(at most 256 expected\)"):
+        Rally.load(flood)
+
+
 def test_missing_and_inconsistent_entries(tmp_path):
     good = make_rally().save(tmp_path / "r.npz")
     with pytest.raises(InputFileError, match=r"lacks the entry 'ball_pos'"):
