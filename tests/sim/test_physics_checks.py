@@ -42,6 +42,48 @@ def test_without_ball_substeps_the_ball_tunnels(sport):
     assert not r["cases"]["racket_head_on"]["ok"] and not r["cases"]["net"]["ok"]
 
 
+def _swing(preset, racket_v: float, ball_v: float, gap: float, steps: int = 6) -> dict:
+    """A free racket moving at ``racket_v`` along its face normal (+x) meets a ball ``gap`` ahead
+    moving at ``ball_v``: was the hit reported, is the ball still in front, and the restitution
+    relative to the racket (what a swing, not a still face, asks of the ball sub-stepping)."""
+    import torch
+
+    _, be = pc._ball_world(preset, num_players=1)
+    pl, ix = be.index.players[0], be.index
+    st = be.state()
+    qpos, qvel = st.qpos.clone(), st.qvel.clone()
+    c = qpos[0, pl.qpos][:3].numpy().copy()
+    r, h = preset.scene.ball.radius, preset.scene.racket.head_half_thickness
+    qpos[0, ix.ball_qpos] = torch.tensor([c[0] + r + h + gap, c[1], c[2], 1, 0, 0, 0], dtype=qpos.dtype)
+    qvel[0, ix.ball_qvel] = torch.tensor([ball_v, 0, 0, 0, 0, 0], dtype=qvel.dtype)
+    qvel[0, pl.qvel] = torch.tensor([racket_v, 0, 0, 0, 0, 0], dtype=qvel.dtype)
+    be.write_state(torch.arange(1), qpos, qvel)
+    touched = False
+    for _ in range(steps):
+        be.step(None)
+        touched |= bool(be.state().ball_contact[0, pc.contact_kind("racket_0")])
+    st = be.state()
+    rv, bv = float(st.racket_linvel[0, 0, 0]), float(st.ball_vel[0, 0])
+    return {"touched": touched, "ahead": float(st.ball_pos[0, 0]) > float(st.racket_pos[0, 0, 0]),
+            "restitution": (bv - rv) / (racket_v - ball_v)}
+
+
+SWINGS = {"chasing": (14.0, 6.0, 0.25), "head_on": (10.0, -8.0, 0.4), "ball_at_rest": (15.0, 0.0, 0.3)}
+
+
+@pytest.mark.parametrize("case", sorted(SWINGS))
+def test_a_swinging_racket_hits_the_ball_with_a_physical_restitution(case):
+    out = _swing(load_sport("table_tennis"), *SWINGS[case])
+    assert out["touched"] and out["ahead"], out
+    assert 0.6 < out["restitution"] < 1.0, out  # measured 0.78-0.84; fewer pieces per step gave 1.44 chasing
+
+
+def test_without_ball_substeps_a_swing_goes_wrong():
+    pre = load_sport("table_tennis", ["physics.ball_refine_max=1"])
+    bad = [_swing(pre, *SWINGS[c]) for c in sorted(SWINGS)]
+    assert any(not (o["touched"] and o["ahead"] and 0.6 < o["restitution"] < 1.0) for o in bad), bad
+
+
 def test_pd_statue_stands_ten_seconds():
     r = pc.standing(load_sport("table_tennis"))
     assert r["ok"] and r["finite"] and r["max_drift_m"] < 0.05
