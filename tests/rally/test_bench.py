@@ -50,7 +50,9 @@ def test_bench_document():
     cases = [out["scripted"], out["task_policy_random_cpu"], *out["networks"]]
     cases += [c for c in out["task_policy_shipped"].values() if "skipped" not in c]
     for case in cases:
-        assert case["identical"] and case["generate_s"] > case["physics_ceiling_s"] > 0
+        # no timing order asserted (generation vs its physics replay): on a loaded machine a 0.5 s
+        # case's margin is noise; benchmarks report timings, tests check structure
+        assert case["identical"] and case["generate_s"] > 0 and case["physics_ceiling_s"] > 0
         assert case["real_time_factor"] == pytest.approx(0.5 / case["generate_s"], rel=0.02)
         assert case["target_s"] == pytest.approx(0.5 / 20)
     assert out["task_policy_random_cpu"]["players"][0].startswith("task_policy [task_random.json")
