@@ -41,6 +41,6 @@ def check_npz_size(path: str | Path, *, what: str, max_entries: int | None = Non
     if max_entries is not None and len(infos) > max_entries:
         raise InputFileError(path, f"not a {what}: {len(infos)} entries (at most {max_entries} expected)")
     if limit is not None and declared > limit:
+        whose = " (this machine's memory)" if max_bytes is None else ""
         raise InputFileError(path, f"{what} declares {declared / 2**20:.0f} MiB uncompressed, more than "
-                                   f"{limit / 2**20:.0f} MiB{' (this machine' + chr(39) + 's memory)' if max_bytes is None else ''}: "
-                                   "refusing to inflate it (a broken or hostile archive?)")
+                                   f"{limit / 2**20:.0f} MiB{whose}: refusing to inflate it (a broken or hostile archive?)")
