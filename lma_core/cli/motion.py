@@ -58,7 +58,8 @@ def import_cmd(
         with tqdm(total=n, desc="import", unit="file", file=sys.stderr, disable=as_json or n < 2) as bar:
             clips, failures = import_paths(paths, opts, progress=lambda f: bar.update(1))
         if not clips:
-            raise LmaError("no clip imported" + "".join(f"\n  {f}: {m}" for f, m in failures))
+            # each message already names its file (InputFileError), as the "failed:" lines below
+            raise LmaError("no clip imported" + "".join(f"\n  {m if m.startswith(str(f)) else f'{f}: {m}'}" for f, m in failures))
         lib = build_library(clips)
         lib.save(out)
         rows = []
