@@ -97,5 +97,5 @@ def write_preview(rally: "Rally", path: str | Path) -> Path:
                  + ("" if s["mean_landing_error_m"] is None else f", shot error {s['mean_landing_error_m'] * 100:.0f} cm"))
     fig.tight_layout()
     with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=DPI, format=path.suffix.lstrip(".") or "png")
+        fig.savefig(tmp, dpi=DPI, format=path.suffix.lstrip(".").lower() or "png")
     return path
