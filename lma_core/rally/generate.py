@@ -155,40 +155,38 @@ def _seat_checkpoints(raw: Any) -> list[Any]:
 
 
 _QUALIFIED: dict[tuple, tuple[bool, str]] = {}
-"""Verdicts of qualifying rallies in this process, by sport, method, checkpoint hashes and settings."""
+"""Verdicts of qualifying rallies in this process, by (verdict cache folder, the cache's key)."""
 
 
-def _qualifies(cfg: RallyConfig, sport: str | Path, sport_overrides: list[str] | None, preset: str | Path | None,
-               overrides: list[str] | None, method: str, ckpts: list[str]) -> tuple[bool, str]:
+def _qualifies(cfg: RallyConfig, sp: SportPreset, sport: str | Path, sport_overrides: list[str] | None,
+               preset: str | Path | None, overrides: list[str] | None, method: str, ckpts: list[str]) -> tuple[bool, str]:
     """Whether ``method`` with ``ckpts`` really rallies: one ``cfg.qualify`` rally, judged by its
     longest exchange and both players' hits (a broken file or an unstable simulation fails).
-    Verdicts are kept per process and on disk (:mod:`lma_core.rally.verdict_cache`), keyed by
-    everything the rally depends on, so a new ``lma rally`` process does not replay it."""
+    Verdicts are kept per process and on disk (:mod:`lma_core.rally.verdict_cache`), under one
+    key of everything the rally depends on (the resolved presets ``cfg`` and ``sp``, the
+    checkpoints' bytes, versions, code), so a new ``lma rally`` process does not replay it."""
     q = cfg.qualify
-    hashes = tuple(file_sha256(c) for c in ckpts)
-    key = (str(sport), tuple(sport_overrides or ()), str(preset), tuple(overrides or ()), method, hashes,
-           dataclasses.astuple(q))
-    if key in _QUALIFIED:
-        return _QUALIFIED[key]
-    sp = load_sport(sport, sport_overrides)
-    disk_key = verdict_cache.verdict_key({"rally": to_dict(cfg), "sport": to_dict(sp), "method": method,
-                                          "checkpoints_sha256": hashes, "software": _software()})
-    cached = verdict_cache.lookup(disk_key)
+    key = verdict_cache.verdict_key({"rally": to_dict(cfg), "sport": to_dict(sp), "method": method,
+                                     "checkpoints_sha256": [file_sha256(c) for c in ckpts], "software": _software()})
+    mem = (verdict_cache.cache_dir(), key)  # the process's copy of that cache's entry
+    if mem in _QUALIFIED:
+        return _QUALIFIED[mem]
+    cached = verdict_cache.lookup(key)
     if cached is not None:
-        _QUALIFIED[key] = cached
+        _QUALIFIED[mem] = cached
         return cached
     try:
         r = generate_rally(sport, preset=preset, overrides=overrides, sport_overrides=sport_overrides,
                            method=method, checkpoints=ckpts, seconds=q.seconds, seed=q.seed)
     except LmaError as e:
-        _QUALIFIED[key] = (False, f"failed: {e}")  # not cached on disk: a broken file may be mended in place
-        return _QUALIFIED[key]
+        _QUALIFIED[mem] = (False, f"failed: {e}")  # not cached on disk: a broken file may be mended in place
+        return _QUALIFIED[mem]
     s = r.summary()
     ok = s["longest_rally"] >= q.min_longest_rally and min(s["hits_per_player"]) >= q.min_hits_per_player
-    _QUALIFIED[key] = (ok, f"longest rally {s['longest_rally']} hits, hits per player {s['hits_per_player']} "
+    _QUALIFIED[mem] = (ok, f"longest rally {s['longest_rally']} hits, hits per player {s['hits_per_player']} "
                            f"in a {q.seconds:g} s qualifying rally (seed {q.seed})")
-    verdict_cache.store(disk_key, *_QUALIFIED[key])
-    return _QUALIFIED[key]
+    verdict_cache.store(key, *_QUALIFIED[mem])
+    return _QUALIFIED[mem]
 
 
 def _default_players(cfg: RallyConfig, sp: SportPreset, qualify_args: tuple) -> tuple[str, list[Any], str]:
@@ -201,7 +199,7 @@ def _default_players(cfg: RallyConfig, sp: SportPreset, qualify_args: tuple) -> 
         paths = [str(root / c) for c in cand.checkpoints]
         if not paths or not all(Path(p).is_file() for p in paths):
             continue  # not shipped yet
-        ok, verdict = _qualifies(cfg, *qualify_args, cand.method, paths)
+        ok, verdict = _qualifies(cfg, sp, *qualify_args, cand.method, paths)
         if ok:
             return cand.method, _seat_checkpoints(paths), "; ".join(x for x in (cand.note, f"qualified: {verdict}") if x)
         why.append(f"{cand.method} {', '.join(sorted({Path(p).name for p in paths}))} did not qualify ({verdict})")
