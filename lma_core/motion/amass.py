@@ -26,8 +26,7 @@ def read_npz_dict(path: str | Path) -> dict[str, np.ndarray]:
     """All arrays of an npz (no pickle); object arrays are skipped, not loaded."""
     path = Path(path)
     out: dict[str, np.ndarray] = {}
-    if path.is_file():
-        check_npz_size(path, what=".npz of arrays")  # a zip bomb is refused before np.load inflates it
+    check_npz_size(path, what=".npz of arrays")  # a zip bomb is refused before np.load inflates it (missing: below)
     try:
         z = np.load(path, allow_pickle=False)
     except FileNotFoundError:

@@ -29,8 +29,8 @@ def damping_lag_vector(cfg: HumanoidConfig | None = None) -> np.ndarray:
     PD whose damping opposes the joint velocity lags a target moving at constant speed."""
     cfg = cfg or HumanoidConfig()
     gains = cfg.gains()
-    return np.array([(gains[n.rsplit("_", 1)[0]][1] + cfg.joint_damping) / gains[n.rsplit("_", 1)[0]][0]
-                     for n in dof_names()], dtype=np.float64)
+    kp_kd = [gains[n.rsplit("_", 1)[0]][:2] for n in dof_names()]  # hinge "L_Hip_x" -> body "L_Hip"
+    return np.array([(kd + cfg.joint_damping) / kp for kp, kd in kp_kd], dtype=np.float64)
 
 
 def action_to_target(a: ArrayT, cfg: HumanoidConfig | None = None, scale: ArrayT | None = None) -> ArrayT:
