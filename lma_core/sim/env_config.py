@@ -140,6 +140,12 @@ class ReturnShaping:
     landing_scale: float = 1.0
     """After a valid hit: ``exp(-d_lt / landing_scale)``: slope 0.37/m at 1 m, 0.14/m at 2 m
     (Eq. 5's ``exp(-4 d_lt^2)`` is 1e-7 at 2 m: no aiming signal at the first misses)."""
+    landing_weight: float = 1.0
+    """After a valid hit: weight w of the landing term ``w exp(-d_lt / landing_scale)``. Measured on
+    the first latent table-tennis policy (1.00 hits, 0.4 % returns): with w = 1 beside the constant 2,
+    a shot that lands 2.2 m off (its balls left the racket at vy -3.4 m/s, off the side of the
+    table) earned 2.1 per step against 3.0 for a perfect one, too little to aim by; w = 6 widens
+    that gap from 0.9 to 5.3 per step."""
     solid_cos: float = 0.5
     """A hit counts only if |cos| between the face normal and the ball's velocity relative to the
     racket just after it exceeds this (SMPLOlympics: 0.5): a solid face contact, not the rim."""

@@ -79,7 +79,7 @@ def return_reward(sh: ReturnShaping, *, n_c: Tensor, n_l: Tensor, n_o: Tensor, d
     (SMPLOlympics' conditions, :meth:`SportVecEnv._shot_valid`)::
 
         r = I(N_c = 0) exp(-k_br d_br^2 - k_st d_st^2 - k_nz n_z)                 approach
-          + I(N_c > 0) valid stay (c_post + exp(-d_lt / lambda) + N_o)            a live shot
+          + I(N_c > 0) valid stay (c_post + w exp(-d_lt / lambda) + N_o)          a live shot
           + I(N_c > 0) valid I(N_l > 0) I(d_lt < r_bonus) bonus stay               landed on target
           + I(N_c > 0) (1 - valid) invalid_penalty                                 a wasted touch
 
@@ -92,7 +92,7 @@ def return_reward(sh: ReturnShaping, *, n_c: Tensor, n_l: Tensor, n_o: Tensor, d
     ok = valid.to(f) * (n_c <= sh.max_contacts).to(f)
     stay = torch.exp(-sh.stay_k * d_st ** 2)
     approach = torch.exp(-sh.approach_k_br * d_br ** 2 - sh.approach_k_st * d_st ** 2 - sh.approach_k_nz * n_z)
-    live = sh.post_constant + torch.exp(-d_lt / sh.landing_scale) + (n_o.to(f) if sh.count_returns else 0.0)
+    live = sh.post_constant + sh.landing_weight * torch.exp(-d_lt / sh.landing_scale) + (n_o.to(f) if sh.count_returns else 0.0)
     on_target = (n_l > 0).to(f) * (d_lt < sh.bonus_radius).to(f) * sh.bonus
     return before * approach + after * ok * stay * (live + on_target) + after * (1.0 - ok) * sh.invalid_penalty
 

@@ -114,6 +114,17 @@ def test_return_reward_has_an_aiming_slope_at_two_metres():
     assert (r(1.9) - r(2.1)) / 0.2 == pytest.approx(math.exp(-2), rel=0.01)
 
 
+
+def test_return_reward_landing_weight_scales_only_the_aiming_term():
+    sh = ReturnShaping(landing_weight=6.0)
+    one = torch.tensor([1])
+    r = lambda d: return_reward(sh, n_c=one, n_l=one * 0, n_o=one * 0, d_br=t(1.0), d_st=t(0.0),  # noqa: E731
+                                d_lt=t(d), n_z=t(0.0), valid=torch.tensor([True])).item()
+    # 2 + 6 exp(-d): the constant stays 2, the slope at 2 m is six times e^-2
+    assert r(0.0) == pytest.approx(8.0)
+    assert r(50.0) == pytest.approx(2.0)
+    assert (r(1.9) - r(2.1)) / 0.2 == pytest.approx(6 * math.exp(-2), rel=0.01)
+
 def test_task_reward_needs_the_validity_mask_for_return():
     args = dict(n_c=torch.tensor([1]), n_l=torch.tensor([0]), n_o=torch.tensor([0]), d_br=t(0.5), d_st=t(0.0),
                 d_lt=t(0.0), n_z=t(0.0), z_b=t(1.0))
@@ -160,8 +171,9 @@ def test_a_ball_struck_toward_the_opponent_earns_the_post_hit_terms():
     assert hit and bool(env.shot_solid[0, 0])
     last = steps[-1]
     assert last["n_c"] == 1
-    # a live shot: exp(-4 d_st^2) * (2 + exp(-d_lt / 1 m) + N_o 0)
-    want = math.exp(-4 * last["d_st"] ** 2) * (2 + math.exp(-last["d_lt"]))
+    # a live shot: exp(-4 d_st^2) * (2 + w exp(-d_lt / 1 m) + N_o 0), w from the preset
+    w = env.reward_cfg.shaping.landing_weight
+    want = math.exp(-4 * last["d_st"] ** 2) * (2 + w * math.exp(-last["d_lt"]))
     assert last["task"] == pytest.approx(want, rel=1e-5) and last["task"] > 0
 
 
