@@ -90,11 +90,23 @@ class InteractPlayer(LatentPlayer):
                 if pol.spec.residual:
                     a = a + pol.residual(flat)
                 if pol.spec.strategy and self._env is not None:
-                    from lma_core.models.strategy import target_xy
-
-                    xy = target_xy(pol.strategy(flat)[:1], *self._box(), self.seat)[0]
-                    self._env.set_ball_target(self.seat, (float(xy[0]), float(xy[1])))
+                    self._set_targets(pol.strategy(flat))
             return a
+
+    def _set_targets(self, u: Tensor) -> None:
+        """p_ball* of this seat from the strategy output ``u (N, 2)``, in every world of the env.
+
+        A batched ``SportVecEnv`` (the evaluation's worlds, seen through ``vec``) takes one target per
+        world; the one-world rally envs take world 0's through their own ``set_ball_target``."""
+        from lma_core.models.strategy import target_xy
+        from lma_core.sim.vec_env import SportVecEnv
+
+        xy = target_xy(u, *self._box(), self.seat)
+        vec = getattr(self._env, "vec", None)
+        if isinstance(vec, SportVecEnv) and vec.num_worlds == xy.shape[0] and vec.num_worlds > 1:
+            vec.set_ball_target(torch.arange(vec.num_worlds, device=vec.device), self.seat, xy)
+        else:
+            self._env.set_ball_target(self.seat, (float(xy[0, 0]), float(xy[0, 1])))
 
     def _box(self) -> tuple[tuple[float, float], tuple[float, float]]:
         ep = self._env.ep if hasattr(self._env, "ep") else self._env.vec.ep

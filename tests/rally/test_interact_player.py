@@ -108,3 +108,30 @@ def test_a_history_of_four_is_given_to_the_player(tmp_path):
     assert p.opp_history == 4 and p.policy.mi_dim == 24
     r = generate_rally("table_tennis", seconds=0.5, seed=1, checkpoints=[ckpt])
     assert r.num_frames == 16
+
+
+def test_strategy_sets_one_target_per_world_in_batched_worlds(runs):
+    """Methods ix-xi in the evaluation's batched worlds: each world gets the p_ball* its own
+    observation asks for (the one-world rally API set world 0's only, and failed on a SportVecEnv)."""
+    from lma_core.eval.trials import PlayerEnvView, make_env, play
+    from lma_core.models.strategy import target_xy
+
+    ckpt, _ = runs["prior_strategy"]
+    pls = [load_player("lma", preset=TT, seat=s, checkpoint=ckpt) for s in (0, 1)]
+    env = make_env(TT, pls, 3, "rally", 0, 1)
+    try:
+        obs = env.reset(seed=0)
+        for s, p in enumerate(pls):
+            p.bind(PlayerEnvView(env), s)
+        for seat in (0, 1):
+            o = {k: v[:, seat] for k, v in obs.items()}
+            pls[seat].act(o)
+            flat = torch.cat([o["s_t"], o["s_g"], o["s_mi"][..., :pls[seat].policy.mi_dim]], -1)
+            with torch.inference_mode():
+                want = target_xy(pls[seat].policy.strategy(flat), tuple(env.ep.target_x), tuple(env.ep.target_y), seat)
+            torch.testing.assert_close(env.ball_target[:, seat, :2], want)
+            assert not torch.allclose(want[0], want[1])  # per world, not world 0's everywhere
+    finally:
+        env.close()
+    trials = play(None, sport="table_tennis", mode="rally", episodes=2, worlds=2, max_steps=15, players=pls)
+    assert trials.steps == 15
