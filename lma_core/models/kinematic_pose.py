@@ -119,10 +119,12 @@ def integrate(pose: KinematicPose, a: Tensor) -> KinematicPose:
     yaw1 = yaw0 + a[..., SLICES["root_dyaw"]][..., 0]
     xy = pose.root_pos[..., :2] + _yaw_rotate(a[..., SLICES["root_dxy"]], yaw0)
     root_pos = torch.cat([xy, a[..., SLICES["root_height"]]], -1)
-    tilt = _tilt(matrix_to_quat(sixd_to_matrix(a[..., SLICES["root_tilt"]])))
+    # the tilt's and the joints' 6D as one batch (per-element operations: the same numbers as two calls)
+    six = torch.cat([a[..., None, SLICES["root_tilt"]], a[..., SLICES["joints"]].reshape(*a.shape[:-1], NUM_JOINTS - 1, 6)], -2)
+    quats = matrix_to_quat(sixd_to_matrix(six))
+    tilt = _tilt(quats[..., 0, :])
     root_q = quat_normalize(quat_mul(quat_about_axis(yaw1, 2), tilt))
-    j6 = a[..., SLICES["joints"]].reshape(*a.shape[:-1], NUM_JOINTS - 1, 6)
-    joints = matrix_to_quat(sixd_to_matrix(j6))
+    joints = quats[..., 1:, :]
     return KinematicPose(root_pos, torch.cat([root_q[..., None, :], joints], -2))
 
 

@@ -396,7 +396,7 @@ def generate_rally(sport: str | Path = "table_tennis", *, preset: str | Path | N
     fast = cfg.fast and supports(sp) and not latent
     for p in pls:
         if hasattr(p, "fast"):  # scripted and trained players: scalar / plain-call twins, bit-identical
-            p.fast = fast
+            p.fast = cfg.fast if latent else fast  # a latent player's plain calls do not need the scalar env
     Env = RallyEnv if fast else VecRallyEnv
     prev_threads = torch.get_num_threads()
     with torch.random.fork_rng(devices=[]):
@@ -408,7 +408,12 @@ def generate_rally(sport: str | Path = "table_tennis", *, preset: str | Path | N
                   opp_history=max(getattr(p, "opp_history", 1) for p in pls))
         timings["setup_s"] = time.perf_counter() - t_start  # presets, players (weights), scene, backend
         try:
-            rec, shot_out = _run(env, pls, cfg, plan, seconds, shots, seed, progress, timings, branches)
+            # no gradients anywhere in a rally of the built-in players (they act in inference mode
+            # anyway): the env's hundreds of small tensor ops per step skip autograd's bookkeeping.
+            # A caller's own Player objects may use autograd: their rallies run as before.
+            builtin = players is None or all(isinstance(p, str) for p in players)
+            with torch.inference_mode(builtin):
+                rec, shot_out = _run(env, pls, cfg, plan, seconds, shots, seed, progress, timings, branches)
         finally:
             env.close()
             torch.set_num_threads(prev_threads)

@@ -564,7 +564,7 @@ class VecRallyEnv:
             preset = load_sport(preset) if isinstance(preset, str) else preset
             backend, players = make_latent_backend(preset, 1, 2, threads=num_threads), "humanoid"
         self.vec = SportVecEnv(preset, 1, 2, mode, backend=backend, seed=seed, opp_history=opp_history,
-                               device=device, players=players, num_threads=num_threads)
+                               device=device, players=players, num_threads=num_threads, rewards=False)
         v = self.vec
         self.body_driven = v.body_driven
         self.preset, self.mode, self.observing = v.preset, mode, observe

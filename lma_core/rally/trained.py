@@ -135,7 +135,7 @@ class LatentPlayer:
     def act(self, obs: dict[str, Tensor]) -> Tensor:
         """Action ``(N, 69)`` of this seat from its ``s_t``, ``s_g`` (and ``s_mi``), ``(N, dim)``."""
         with torch.inference_mode():
-            if self.fast and self.body != "latent":  # the plain-call twin knows the physics tier's prior only
+            if self.fast:
                 return self._fast()(obs["s_t"], obs["s_g"], obs)
             s_t = obs["s_t"]
             return self.decode(s_t, self.adjust(self.latent(s_t, obs["s_g"]), obs))
@@ -159,17 +159,23 @@ class LatentPlayer:
 
 def _fast_task_policy(policy: Any, adjust: Callable[[Tensor, dict[str, Tensor]], Tensor]):
     """``decode(s, adjust(latent(s, g)))`` of a TaskPolicy as plain calls: the module path's
-    operations in its order (s_t is normalised once; the module normalises it twice, identically)."""
+    operations in its order (s_t is normalised once; the module normalises it twice, identically).
+    The latent tier's prior (``KinematicPrior``) decodes to normalised features: its ``a_norm``
+    turns them back (``y * std + mean``, the constants converted once)."""
     prior = policy.prior
     s_norm, o_norm = functional_norm(prior.s_norm), functional_norm(policy.obs_norm)
     mu_r, actor, dec = functional(prior.prior.net), functional(policy.actor.net), functional(prior.decoder)
     d_z = prior.latent_dim
+    a_norm = getattr(prior, "a_norm", None)
+    a_std = None if a_norm is None else torch.sqrt(a_norm.var + a_norm.eps).to(torch.float32)
+    a_mean = None if a_norm is None else a_norm.mean.to(torch.float32)
 
     def run(s_t: Tensor, s_g: Tensor, obs: dict[str, Tensor]) -> Tensor:
         ns = s_norm(s_t)
         a_h = actor(o_norm(torch.cat([s_t, s_g], -1)))
         z = adjust(mu_r(ns)[..., :d_z] + a_h, obs)
-        return dec(torch.cat([ns, z], -1))
+        out = dec(torch.cat([ns, z], -1))
+        return out if a_std is None else out * a_std + a_mean
     return run
 
 

@@ -30,7 +30,7 @@ body_angvel)`` (velocities by backward differences), a pose being a dict of ``ro
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -51,6 +51,11 @@ worlds skip the ball-shape distances."""
 NEAR_GROUND = 0.45
 """A non-foot shape can reach the ground only if its joint is lower than this (m; the largest
 non-foot shape extends less than 0.3 m from its joint): other worlds skip the ground check."""
+
+_FRESH = ("racket_pos", "racket_quat", "racket_linvel", "ball_pos", "ball_vel", "ball_contact", "ball_contact_pos",
+          "ball_contact_substep", "nonfoot_floor_contact", "time", "unstable")
+"""The :class:`WorldState` fields an uncached :meth:`KinematicBodyBackend.state` built afresh:
+the cached state hands out copies of these (the others were shared views before too)."""
 
 Pose = dict[str, Tensor]
 """``root_pos (M,3)``, ``root_quat (M,4)`` w-first, ``local_quat (M,24,4)`` (root entry = world rotation)."""
@@ -75,6 +80,17 @@ class BodyShapes:
     box_h: Tensor
     """(B, 3) half sizes."""
 
+    @property
+    def cap_ends(self) -> Tensor:
+        """(C, 2, 3) both segment ends of each capsule."""
+        return torch.stack([self.cap_p0, self.cap_p1], -2)
+
+    @property
+    def box_c_axes(self) -> Tensor:
+        """(B, 4, 3) each box's centre, then the body frame's x, y and z axes."""
+        eye = torch.eye(3, dtype=self.box_c.dtype).expand(len(self.box_c), 3, 3)
+        return torch.cat([self.box_c.unsqueeze(-2), eye], -2)
+
     @classmethod
     def neutral(cls, ball_contacts: bool = False, dtype=torch.float32) -> "BodyShapes":
         """The neutral body's shapes; for ``ball_contacts`` without the racket hand's: the face
@@ -98,8 +114,8 @@ def ball_body_distance(shapes: BodyShapes, body_pos: Tensor, body_quat: Tensor, 
     # capsules: closest point on the segment (world frame)
     q = body_quat[:, :, shapes.cap_body]
     p = body_pos[:, :, shapes.cap_body]
-    a = p + quat_rotate(q, shapes.cap_p0.expand_as(p))
-    e = p + quat_rotate(q, shapes.cap_p1.expand_as(p))
+    ends = p.unsqueeze(-2) + quat_rotate(q.unsqueeze(-2), shapes.cap_ends)  # both ends in one call: the same numbers
+    a, e = ends[..., 0, :], ends[..., 1, :]
     ab = e - a
     t = ((b - a) * ab).sum(-1) / ab.pow(2).sum(-1).clamp_min(1e-12)
     closest = a + t.clamp(0, 1).unsqueeze(-1) * ab
@@ -119,14 +135,15 @@ def lowest_point(shapes: BodyShapes, body_pos: Tensor, body_quat: Tensor) -> Ten
     low = torch.full((n, p, len(BODY_NAMES)), float("inf"), dtype=body_pos.dtype, device=body_pos.device)
     q = body_quat[:, :, shapes.cap_body]
     pc = body_pos[:, :, shapes.cap_body]
-    z0 = (pc + quat_rotate(q, shapes.cap_p0.expand_as(pc)))[..., 2]
-    z1 = (pc + quat_rotate(q, shapes.cap_p1.expand_as(pc)))[..., 2]
-    low[:, :, shapes.cap_body] = torch.minimum(z0, z1) - shapes.cap_r
+    z01 = (pc.unsqueeze(-2) + quat_rotate(q.unsqueeze(-2), shapes.cap_ends))[..., 2]
+    low[:, :, shapes.cap_body] = torch.minimum(z01[..., 0], z01[..., 1]) - shapes.cap_r
     qb = body_quat[:, :, shapes.box_body]
     pb = body_pos[:, :, shapes.box_body]
-    centre_z = (pb + quat_rotate(qb, shapes.box_c.expand_as(pb)))[..., 2]
+    # the centre and the three box axes in one call (per-element operations: the numbers of four calls)
+    rot = quat_rotate(qb.unsqueeze(-2), shapes.box_c_axes)
+    centre_z = (pb + rot[..., 0, :])[..., 2]
     # half extent along world z of a rotated box: sum_i |R_zi| h_i
-    ez = torch.stack([quat_rotate(qb, torch.eye(3, dtype=pb.dtype)[i].expand_as(pb))[..., 2] for i in range(3)], -1)
+    ez = rot[..., 1:, 2]
     low[:, :, shapes.box_body] = centre_z - (ez.abs() * shapes.box_h).sum(-1)
     return low
 
@@ -167,6 +184,10 @@ class KinematicBodyBackend:
         self._body = self._kin()
         self._place_rackets(torch.arange(n), moving=False)
         self._extra_unstable = torch.zeros(n, dtype=torch.bool)
+        self._cached: WorldState | None = None
+        """The last :meth:`state`, until the next change of either world (the env, the rally
+        recorder and the players read it several times per control step; the rule contacts
+        are the costly part)."""
 
     # ------------------------------------------------------------------ PhysicsBackend
 
@@ -182,11 +203,22 @@ class KinematicBodyBackend:
         self._body = self._kin()
         self._place_rackets(torch.arange(n), moving=True)
         self.inner.step(None)
+        self._cached = None
         bad = ~torch.isfinite(self.pose["root_pos"]).all(-1).view(n, p).all(-1)
         self._extra_unstable = bad
 
     def state(self) -> WorldState:
-        """The inner world's ball and rackets plus the kinematic bodies and their rule contacts."""
+        """The inner world's ball and rackets plus the kinematic bodies and their rule contacts.
+
+        Computed once per change of the worlds; each call hands out fresh copies of the
+        per-step arrays (contacts, time, flags), as an uncached call would, and the inner
+        world's live ``qpos`` / ``qvel`` views."""
+        if self._cached is None:
+            self._cached = self._state()
+        c = self._cached
+        return replace(c, **{k: getattr(c, k).clone() for k in _FRESH})
+
+    def _state(self) -> WorldState:
         st = self.inner.state()
         bp, bq, bl, ba = self._body
         contact = st.ball_contact.clone()
@@ -221,6 +253,7 @@ class KinematicBodyBackend:
 
     def write_state(self, world_ids: Tensor, qpos: Tensor, qvel: Tensor) -> None:
         """Ball and racket state of the inner world (bodies are set by :meth:`set_poses`)."""
+        self._cached = None
         self.inner.write_state(world_ids, qpos, qvel)
 
     def reset_worlds(self, world_ids: Tensor) -> None:
@@ -228,6 +261,7 @@ class KinematicBodyBackend:
         ids = torch.as_tensor(world_ids, dtype=torch.long).reshape(-1)
         if ids.numel() == 0:
             return
+        self._cached = None
         self.inner.reset_worlds(ids)
         fresh = self._start(ids)
         self.set_poses(ids, fresh, fresh)
@@ -250,6 +284,7 @@ class KinematicBodyBackend:
         for k in self.pose:
             self.pose[k][rows] = pose[k].to(self.pose[k])
             self.prev[k][rows] = prev[k].to(self.prev[k])
+        self._cached = None
         self._body = self._kin(rows)
         self._place_rackets(ids, moving=False)
 

@@ -61,6 +61,10 @@ class ContactModel:
         return torch.tensor(self.speeds, dtype=dtype), torch.tensor(self.restitution[kind], dtype=dtype)
 
 
+REACH_MARGIN = 0.05
+"""Slack (m) added to the distance a ball can travel in a control step before an obstacle is
+left out of that step's contact tests (:meth:`BatchedBallBackend._reach`): far above rounding."""
+
 SPEED_FRACTIONS = (0.05, 0.15, 0.3, 0.6, 1.0, 1.6)
 """Calibration impact speeds as fractions of the sport's fastest launch (1.6: a swing meeting the ball)."""
 
@@ -224,23 +228,90 @@ class BatchedBallBackend:
         self._unstable = torch.zeros(num_worlds, dtype=torch.bool)
         self._kind = {name: contact_kind(name) for name in ("surface", "floor", "net")}
         self._tables = {k: self.contacts.table(k) for k in self.contacts.restitution}
+        # constants of the stepping, made once (at one world, making them each physics step cost as much as the physics)
+        f = torch.float64
+        self._kind_t = {name: torch.as_tensor(k) for name, k in self._kind.items()}
+        self._racket_kind = [torch.as_tensor(contact_kind(f"racket_{q}")) for q in range(self.num_players)]
+        self._up = torch.tensor([0.0, 0.0, 1.0], dtype=f)
+        self._net_n = (torch.tensor([-1.0, 0.0, 0.0], dtype=f), torch.tensor([1.0, 0.0, 0.0], dtype=f))
+        self._plane_h = (self.top + self.r, self.r) if self.table else (self.r,)
+        """Heights of the ball centre at contact with the horizontal planes (table top, floor; or court)."""
+        self._rpos = torch.stack([c[:3] for c in self._rq]) if self._rq else torch.zeros(0, 3, dtype=torch.long)
+        self._rquat = torch.stack([c[3:7] for c in self._rq]) if self._rq else torch.zeros(0, 4, dtype=torch.long)
+        self._rlin = torch.stack([c[:3] for c in self._rv]) if self._rv else torch.zeros(0, 3, dtype=torch.long)
+        self._rang = torch.stack([c[3:6] for c in self._rv]) if self._rv else torch.zeros(0, 3, dtype=torch.long)
+        """(P, 3|4) qpos / qvel columns of every racket's position, quaternion, linear and angular velocity."""
+        self._g_norm = float(self.gravity.norm())
+        self._e_max = max(1.0, *(max(e) for e in self.contacts.restitution.values()))
+        self._racket_reach = math.hypot(self.face_r, self.r + self.face_t)
         self.trace: list | None = None
         """When a list: ``[time, x, y, z]`` of world 0's ball after every physics step (the physics checks)."""
 
     # ------------------------------------------------------------------ PhysicsBackend
 
     def step(self, ctrl: Tensor | None) -> None:
-        """One control step: ``index.n_substeps`` physics steps of every world."""
+        """One control step: ``index.n_substeps`` physics steps of every world.
+
+        The rackets are integrated in local tensors (their turn per physics step is the same all
+        step long: computed once) and written back at the end; obstacles that no world's ball can
+        reach within the step (:meth:`_reach`) are not tested. Both give the same numbers as
+        testing everything every physics step (the same operations on the same values, tested
+        bit for bit against that reference); at one world they are most of the cost otherwise."""
         del ctrl
         self._contact.zero_()
         self._cpos.zero_()
         self._csub.fill_(-1)
+        dt, p = self.dt, self.num_players
+        rpos, rquat = self.qpos[:, self._rpos], self.qpos[:, self._rquat]
+        lin, ang = self.qvel[:, self._rlin], self.qvel[:, self._rang]
+        turn = torch.stack([axis_angle_to_quat(self.qvel[:, self._rv[q][3:6]] * dt) for q in range(p)], 1) if p else None
+        near = self._reach(rpos, lin)
         for s in range(self.index.n_substeps):
-            self._substep(s)
+            self._substep(s, near, rpos, rquat, lin, ang)
+            if p:  # rackets move along their own velocities (free bodies, gravity compensated)
+                rpos = rpos + lin * dt
+                rquat = quat_normalize(quat_mul(rquat, turn))
             if self.trace is not None:
                 self.trace.append([float(self.time[0]) + (s + 1) * self.dt, *self.qpos[0, self._bq[:3]].tolist()])
+        if p:
+            self.qpos[:, self._rpos] = rpos
+            self.qpos[:, self._rquat] = rquat
         self.time += self.dt * self.index.n_substeps
         self._unstable = ~torch.isfinite(self.qpos).all(-1) | ~torch.isfinite(self.qvel).all(-1)
+
+    def _reach(self, rpos: Tensor, lin: Tensor) -> tuple[bool, bool, bool, bool]:
+        """Whether any world's ball may touch ``(table top or court, floor, net, a racket)`` during
+        the coming control step (conservative: False only where no contact can happen).
+
+        Over the step the ball's speed stays below ``(|v| + |g| T) * e_max ** n_substeps`` (drag
+        only slows it, each physics step has at most one contact and a still obstacle's impulse
+        scales the speed by at most ``max(1, e)``; a racket's can add any: where a racket may be
+        touched nothing is skipped), so it moves less than that times ``T``; a racket's face
+        centre moves ``|lin| T``. A contact needs the ball centre on the obstacle's contact plane
+        (``r`` off its face) inside its bounds: the table top's rectangle, the net's span in y and
+        z; within ``sqrt(face_r^2 + (r + face_t)^2)`` of a racket's face centre. The drag bound needs
+        ``drag |v| dt <= 1`` (then a physics step's drag factor ``1 - drag |v| dt`` is in [0, 1]);
+        beyond it, and for a non-finite ball, nothing is skipped."""
+        n_sub = self.index.n_substeps
+        big = self.dt * n_sub
+        p = self.qpos[:, self._bq[:3]]
+        v = self.qvel[:, self._bv[:3]]
+        speed = (v.norm(dim=-1) + self._g_norm * big) * (self._e_max ** n_sub)
+        if not bool((self.drag * self.dt * speed <= 1.0).all()):  # drag could flip and grow v: no bound
+            return True, True, True, True
+        path = speed * big + REACH_MARGIN
+        if self.num_players:
+            gap = (p.unsqueeze(1) - rpos).norm(dim=-1) - self._racket_reach - lin.norm(dim=-1) * big
+            if not bool((gap > path.unsqueeze(1)).all()):
+                return True, True, True, True
+        x, y, z = p.unbind(-1)
+        off_top = (z - self._plane_h[0]).abs() > path
+        if self.table:  # the table top is a rectangle: the ball must come over it too
+            off_top = off_top | (x.abs() - self.hl > path) | (y.abs() - self.hw > path)
+        off_net = (x.abs() - (self.net_t + self.r) > path) | (y.abs() - self.net_w > path) \
+            | (z - (self.top + self.net_h + self.r) > path) | (self.top - z > path)
+        far = torch.stack([off_top.all(), ((z - self.r).abs() > path).all(), off_net.all()]).tolist()
+        return not far[0], not far[1], not far[2], False
 
     def state(self) -> WorldState:
         n, p = self.num_worlds, self.num_players
@@ -274,56 +345,67 @@ class BatchedBallBackend:
 
     # ------------------------------------------------------------------ one physics step
 
-    def _substep(self, s: int) -> None:
+    def _substep(self, s: int, near: tuple[bool, bool, bool, bool], rpos: Tensor, rquat: Tensor, lin: Tensor,
+                 ang: Tensor) -> None:
+        """One physics step of the ball against the obstacles that ``near`` says it may touch
+        (table top or court, floor, net, rackets), the rackets at ``rpos, rquat (N, P, .)`` moving
+        with ``lin, ang (N, P, 3)``."""
         dt, r = self.dt, self.r
         p = self.qpos[:, self._bq[:3]]
         v = self.qvel[:, self._bv[:3]]
         acc = self.gravity - self.drag * v.norm(dim=-1, keepdim=True) * v
         v = v + acc * dt
         seg = v * dt
+        if not any(near):  # free flight: nothing within reach this step
+            self.qpos[:, self._bq[:3]] = p + seg
+            self.qvel[:, self._bv[:3]] = v
+            return
         inf = torch.full_like(p[:, 0], math.inf)
         best_t, best_kind = inf.clone(), torch.full_like(inf, -1, dtype=torch.long)
         best_n = torch.zeros_like(p)
         best_vobs = torch.zeros_like(p)
 
-        def consider(t: Tensor, ok: Tensor, kind: int | Tensor, normal: Tensor, v_obs: Tensor | None = None) -> None:
+        def consider(t: Tensor, ok: Tensor, kind: Tensor, normal: Tensor, v_obs: Tensor | None = None) -> None:
             nonlocal best_t, best_kind, best_n, best_vobs
             better = ok & (t < best_t)
             best_t = torch.where(better, t, best_t)
-            best_kind = torch.where(better, torch.as_tensor(kind), best_kind)
+            best_kind = torch.where(better, kind, best_kind)
             best_n = torch.where(better.unsqueeze(-1), normal, best_n)
             if v_obs is not None:
                 best_vobs = torch.where(better.unsqueeze(-1), v_obs, best_vobs)
             else:
                 best_vobs = torch.where(better.unsqueeze(-1), 0.0, best_vobs)
 
-        up = torch.tensor([0.0, 0.0, 1.0], dtype=p.dtype).expand_as(p)
+        up = self._up.expand_as(p)
         # horizontal planes: the table top (bounded) and the floor/court (unbounded)
-        for height, kind, bounded in ((self.top + r, "surface", True), (r, "floor", False)) if self.table else ((r, "surface", False),):
+        planes = (((self._plane_h[0], "surface", True), near[0]), ((self._plane_h[1], "floor", False), near[1])) if self.table \
+            else (((self._plane_h[0], "surface", False), near[0]),)
+        for (height, kind, bounded), reach in planes:
+            if not reach:
+                continue
             t = (p[:, 2] - height) / (-seg[:, 2]).clamp_min(1e-12)
             ok = (p[:, 2] >= height - 1e-9) & (seg[:, 2] < 0) & (t <= 1)
             if bounded:
                 at = p + t.clamp(0, 1).unsqueeze(-1) * seg
                 ok &= (at[:, 0].abs() <= self.hl) & (at[:, 1].abs() <= self.hw)
-            consider(t.clamp_min(0), ok, self._kind[kind], up)
+            consider(t.clamp_min(0), ok, self._kind_t[kind], up)
         # the net: two vertical faces x = +-(half thickness + r), bounded in y and z
-        for side in (-1.0, 1.0):
+        for side, nrm0 in zip((-1.0, 1.0), self._net_n) if near[2] else ():
             face = side * (self.net_t + r)
             t = (face - p[:, 0]) / seg[:, 0].where(seg[:, 0].abs() > 1e-12, torch.full_like(seg[:, 0], 1e-12))
             ok = (side * (p[:, 0] - face) >= -1e-9) & (side * seg[:, 0] < 0) & (t <= 1)
             at = p + t.clamp(0, 1).unsqueeze(-1) * seg
             ok &= (at[:, 1].abs() <= self.net_w) & (at[:, 2] >= self.top) & (at[:, 2] <= self.top + self.net_h + r)
-            nrm = torch.tensor([side, 0.0, 0.0], dtype=p.dtype).expand_as(p)
-            consider(t.clamp_min(0), ok, self._kind["net"], nrm)
+            consider(t.clamp_min(0), ok, self._kind_t["net"], nrm0.expand_as(p))
         # rackets: the face disc of each, moving with its own velocity over the step
-        for q in range(self.num_players):
-            c = self.qpos[:, self._rq[q][:3]]
-            rq = self.qpos[:, self._rq[q][3:7]]
-            lin = self.qvel[:, self._rv[q][:3]]
-            ang_b = self.qvel[:, self._rv[q][3:6]]
+        for q in range(self.num_players) if near[3] else ():
+            c = rpos[:, q]
+            rq = rquat[:, q]
+            lin_q = lin[:, q]
+            ang_b = ang[:, q]
             n = quat_rotate(rq, up)
             rel0 = p - c
-            rel_seg = seg - lin * dt
+            rel_seg = seg - lin_q * dt
             d0 = (rel0 * n).sum(-1)
             d1 = d0 + (rel_seg * n).sum(-1)
             reach = r + self.face_t
@@ -336,8 +418,8 @@ class BatchedBallBackend:
             radial = at - (at * n).sum(-1, keepdim=True) * n
             ok &= radial.norm(dim=-1) <= self.face_r
             w_world = quat_rotate(rq, ang_b)
-            v_point = lin + torch.cross(w_world, at - (at * n).sum(-1, keepdim=True) * n, dim=-1)
-            consider(t, ok, contact_kind(f"racket_{q}"), side.unsqueeze(-1) * n, v_point)
+            v_point = lin_q + torch.cross(w_world, at - (at * n).sum(-1, keepdim=True) * n, dim=-1)
+            consider(t, ok, self._racket_kind[q], side.unsqueeze(-1) * n, v_point)
 
         hit = best_kind >= 0
         t = torch.where(hit, best_t, torch.ones_like(best_t)).clamp(0, 1).unsqueeze(-1)
@@ -350,7 +432,7 @@ class BatchedBallBackend:
             mu = torch.zeros_like(best_t)
             is_racket = torch.zeros_like(hit)
             for q in range(self.num_players):
-                is_racket |= best_kind == contact_kind(f"racket_{q}")
+                is_racket |= best_kind == self._racket_kind[q]
             for name, mask in [(nm, best_kind == k) for nm, k in self._kind.items()] + [("racket", is_racket)]:
                 if bool(mask.any()):
                     e = torch.where(mask, interp(speed_n, *self._tables[name]), e)
@@ -369,12 +451,5 @@ class BatchedBallBackend:
         p_end = torch.where(hit.unsqueeze(-1), p_c + v_new * dt * (1 - t), p + seg)
         self.qpos[:, self._bq[:3]] = p_end
         self.qvel[:, self._bv[:3]] = v_new
-        # rackets move along their own velocities (free bodies, gravity compensated)
-        for q in range(self.num_players):
-            cq, cv = self._rq[q], self._rv[q]
-            self.qpos[:, cq[:3]] = self.qpos[:, cq[:3]] + self.qvel[:, cv[:3]] * dt
-            turn = axis_angle_to_quat(self.qvel[:, cv[3:6]] * dt)
-            self.qpos[:, cq[3:7]] = quat_normalize(quat_mul(self.qpos[:, cq[3:7]], turn))
-
 
 __all__ = ["BatchedBallBackend", "ContactModel", "calibrate", "interp", "SHELL_ROLL", "SPEED_FRACTIONS"]

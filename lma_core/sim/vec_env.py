@@ -68,7 +68,10 @@ class SportVecEnv:
                  backend: PhysicsBackend | Literal["mujoco", "warp"] = "mujoco", seed: int = 0, opp_history: int = 1,
                  device: str | torch.device = "cpu", players: Literal["humanoid", "kinematic_racket"] = "humanoid",
                  style_reward: StyleReward | None = None, num_threads: int | None = None,
-                 target_queue_size: int = 32):
+                 target_queue_size: int = 32, rewards: bool = True):
+        self.rewards = bool(rewards)
+        """False: :meth:`step` hands out zero rewards and no reward terms (a rally needs none;
+        the terms are a good part of a one-world step). The episode logic is unchanged."""
         self.preset = load_sport(preset) if isinstance(preset, str) else preset
         if mode not in ("task", "rally", "match"):
             raise ConfigError("SportVecEnv", "mode", f"expected 'task', 'rally' or 'match', found {mode!r}")
@@ -169,7 +172,7 @@ class SportVecEnv:
             self._next_ball_target(ev.stroke.flip(1))
         self.self_target = self_target(self.court, self.ep, s["ball_pos"], s["ball_vel"], self._root_pos(s),
                                        self.players, self.self_target)
-        reward, terms = self._reward(s)
+        reward, terms = self._reward(s) if self.rewards else (torch.zeros(n, p, device=self.device), {})
         terminated, truncated, winner = outcome(rally, self.ep)
         if self.mode == "match":
             r_match = match_reward(self.reward_cfg, winner, p)

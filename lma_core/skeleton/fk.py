@@ -65,16 +65,41 @@ def forward_kinematics(
     # numpy's shape rule is torch's; torch.broadcast_shapes imports torch._refs (+sympy, ~0.5 s) on first use
     batch = np.broadcast_shapes(tuple(local_quats.shape[:-2]), tuple(root_trans.shape[:-1]), tuple(off.shape[:-2]))
     local_quats = local_quats.expand(*batch, smpl.NUM_JOINTS, 4)
-    glob_q: list[Tensor] = []
-    glob_p: list[Tensor] = []
-    for j, p in enumerate(parents):
-        if p < 0:
-            glob_q.append(local_quats[..., j, :])
-            glob_p.append(root_trans.expand(*batch, 3))
-        else:
-            glob_q.append(quat_mul(glob_q[p], local_quats[..., j, :]))
-            glob_p.append(glob_p[p] + quat_rotate(glob_q[p], off[..., j, :]))
-    return torch.stack(glob_p, dim=-2), torch.stack(glob_q, dim=-2)
+    # one tree level at a time (all joints of a depth at once): the same operations on the same
+    # values as joint by joint (bit for bit, tested), in 8 batched rounds instead of 23
+    levels, order_back = _levels(order, local_quats.device)
+    glob_q: list[Tensor] = [local_quats[..., :1, :]]
+    glob_p: list[Tensor] = [root_trans.expand(*batch, 3).unsqueeze(-2)]
+    for joints, up in levels:
+        qp = glob_q[-1].index_select(-2, up)
+        glob_q.append(quat_mul(qp, local_quats.index_select(-2, joints)))
+        glob_p.append(glob_p[-1].index_select(-2, up) + quat_rotate(qp, off.index_select(-2, joints)))
+    return torch.cat(glob_p, -2).index_select(-2, order_back), torch.cat(glob_q, -2).index_select(-2, order_back)
+
+
+_LEVELS: dict[tuple[str, str], tuple[list[tuple[Tensor, Tensor]], Tensor]] = {}
+
+
+def _levels(order: Order, device: torch.device) -> tuple[list[tuple[Tensor, Tensor]], Tensor]:
+    """The tree by depth: per level below the root ``(joints, parent's place in the level above)``,
+    and where each joint lands in the levels laid end to end (to put them back in joint order)."""
+    key = (order, str(device))
+    if key not in _LEVELS:
+        with torch.inference_mode(False):  # a cache made inside inference mode must still serve autograd later
+            _LEVELS[key] = _make_levels(order, device)
+    return _LEVELS[key]
+
+
+def _make_levels(order: Order, device: torch.device) -> tuple[list[tuple[Tensor, Tensor]], Tensor]:
+    parents = parents_for(order)
+    depth: list[int] = []
+    for p in parents:
+        depth.append(0 if p < 0 else depth[p] + 1)
+    by_depth = [[j for j in range(len(parents)) if depth[j] == d] for d in range(max(depth) + 1)]
+    levels = [(torch.tensor(js, device=device), torch.tensor([by_depth[d - 1].index(parents[j]) for j in js], device=device))
+              for d, js in enumerate(by_depth) if d > 0]
+    laid = [j for js in by_depth for j in js]
+    return levels, torch.tensor([laid.index(j) for j in range(len(parents))], device=device)
 
 
 def forward_kinematics_np(

@@ -215,3 +215,22 @@ def test_a_task_policy_checkpoint_on_a_kinematic_prior_rebuilds_it():
     assert isinstance(pol.prior, KinematicPrior)
     s, g = torch.randn(3, PROPRIO_DIM), torch.randn(3, TASK_DIM)
     assert torch.equal(pol(s, g), prior(s, actor(norm(torch.cat([s, g], -1)))))
+
+
+@pytest.mark.parametrize("n", [1, 2, 300])
+def test_integrate_decodes_tilt_and_joints_in_one_batch_bit_for_bit(n):
+    """``integrate`` turns the root tilt's and the 23 joints' 6D into quaternions in one call:
+    the numbers of two separate calls (per-element operations), bit for bit."""
+    from lma_core.models import kinematic_pose as kp
+    from lma_core.skeleton.rotations import matrix_to_quat, quat_about_axis, quat_mul, quat_normalize, sixd_to_matrix
+
+    gen = torch.Generator().manual_seed(11)
+    pose = KinematicPose(torch.randn(n, 3, generator=gen), quat_normalize(torch.randn(n, 24, 4, generator=gen)))
+    a = torch.randn(n, FEATURE_DIM, generator=gen)
+    sl = kp.SLICES
+    yaw1 = kp.heading_angle(pose.root_quat) + a[..., sl["root_dyaw"]][..., 0]
+    tilt = kp._tilt(matrix_to_quat(sixd_to_matrix(a[..., sl["root_tilt"]])))
+    root_q = quat_normalize(quat_mul(quat_about_axis(yaw1, 2), tilt))
+    joints = matrix_to_quat(sixd_to_matrix(a[..., sl["joints"]].reshape(n, 23, 6)))
+    got = integrate(pose, a)
+    assert torch.equal(got.local_quat, torch.cat([root_q[:, None], joints], -2))

@@ -77,3 +77,25 @@ def test_latent_rally_exports_valid_usd_and_bvh(rally, tmp_path):
     assert validation_errors(Usd.Stage.Open(str(tmp_path / "r.usd"))) == []
     rally.to_bvh(tmp_path / "bvh")
     assert len(list((tmp_path / "bvh").glob("*.bvh"))) == 2
+
+
+def test_latent_players_plain_calls_are_the_module_path(latent_policy):
+    """The plain-call twin decodes through the kinematic prior's feature denormaliser: the module
+    path's actions bit for bit, per seat and both seats in one batch."""
+    import torch
+
+    from lma_core.rally.players import load_player
+
+    p = load_player("task_policy", preset=load_sport("table_tennis"), seat=0, checkpoint=latent_policy)
+    assert p.body == "latent"
+    gen = torch.Generator().manual_seed(5)
+    pol = p.policy
+    for n in (1, 2):
+        obs = {"s_t": torch.randn(n, pol.prior.s_dim, generator=gen),
+               "s_g": torch.randn(n, pol.obs_norm.mean.numel() - pol.prior.s_dim, generator=gen)}
+        p.fast, p._fast_fn = True, None
+        fast = p.act(obs)
+        p.fast = False
+        slow = p.act(obs)
+        assert fast.shape == (n, pol.prior.act_dim) and torch.equal(fast, slow)
+        assert not torch.equal(fast, pol.prior.decode_normalised(obs["s_t"], pol.latent(obs["s_t"], obs["s_g"])).detach())

@@ -146,3 +146,40 @@ def test_the_body_fault_needs_the_ball_not_the_racket():
     be.step(torch.zeros(1, 1, IncrementModel.feature_dim))
     c = be.state().ball_contact[0]
     assert bool(c[contact_kind("racket_0")]) and not bool(c[contact_kind("body_0")])
+
+
+def _shape_points_one_by_one(shapes, body_pos, body_quat, ball):
+    """The shape distances and lowest points with one rotation per capsule end and box axis (as
+    first written): the batched rotations must give these numbers bit for bit."""
+    from lma_core.skeleton.rotations import quat_rotate_inv
+
+    b = ball[:, None, None, :]
+    q, p = body_quat[:, :, shapes.cap_body], body_pos[:, :, shapes.cap_body]
+    a, e = p + quat_rotate(q, shapes.cap_p0.expand_as(p)), p + quat_rotate(q, shapes.cap_p1.expand_as(p))
+    ab = e - a
+    t = ((b - a) * ab).sum(-1) / ab.pow(2).sum(-1).clamp_min(1e-12)
+    d_cap = (b - (a + t.clamp(0, 1).unsqueeze(-1) * ab)).norm(dim=-1) - shapes.cap_r
+    qb, pb = body_quat[:, :, shapes.box_body], body_pos[:, :, shapes.box_body]
+    out = quat_rotate_inv(qb, b.expand_as(pb) - pb) - shapes.box_c
+    out = out.abs() - shapes.box_h
+    dist = torch.cat([d_cap, out.clamp_min(0).norm(dim=-1) + out.max(-1).values.clamp_max(0)], -1)
+    low = torch.full(body_pos.shape[:2] + (len(BODY_NAMES),), float("inf"))
+    low[:, :, shapes.cap_body] = torch.minimum(a[..., 2], e[..., 2]) - shapes.cap_r
+    centre_z = (pb + quat_rotate(qb, shapes.box_c.expand_as(pb)))[..., 2]
+    ez = torch.stack([quat_rotate(qb, torch.eye(3)[i].expand_as(pb))[..., 2] for i in range(3)], -1)
+    low[:, :, shapes.box_body] = centre_z - (ez.abs() * shapes.box_h).sum(-1)
+    return dist, low
+
+
+@pytest.mark.parametrize("n", [1, 3, 64])
+def test_batched_shape_rotations_equal_one_by_one_bit_for_bit(n):
+    from lma_core.skeleton.rotations import quat_normalize
+
+    gen = torch.Generator().manual_seed(2)
+    shapes = BodyShapes.neutral()
+    body_pos = torch.randn(n, 2, 24, 3, generator=gen)
+    body_quat = quat_normalize(torch.randn(n, 2, 24, 4, generator=gen))
+    ball = torch.randn(n, 3, generator=gen)
+    dist, low = _shape_points_one_by_one(shapes, body_pos, body_quat, ball)
+    assert torch.equal(ball_body_distance(shapes, body_pos, body_quat, ball), dist)
+    assert torch.equal(lowest_point(shapes, body_pos, body_quat), low)

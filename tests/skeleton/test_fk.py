@@ -128,3 +128,44 @@ def test_bad_shapes_raise() -> None:
         fk.dof_to_local_quat(torch.zeros(68))
     with pytest.raises(ValueError, match="order"):
         fk.parents_for("mujoco")  # type: ignore[arg-type]
+
+
+def _joint_by_joint(local_quats, root_trans, offsets=None, order="body"):
+    """Forward kinematics one joint at a time down the parent table (the level-batched
+    implementation must give these numbers bit for bit)."""
+    from lma_core.skeleton.rotations import quat_mul, quat_rotate
+
+    off = torch.as_tensor(fk.neutral_offsets_zup(order) if offsets is None else offsets, dtype=local_quats.dtype)
+    batch = np.broadcast_shapes(tuple(local_quats.shape[:-2]), tuple(root_trans.shape[:-1]), tuple(off.shape[:-2]))
+    local_quats = local_quats.expand(*batch, 24, 4)
+    gq, gp = [], []
+    for j, p in enumerate(fk.parents_for(order)):
+        if p < 0:
+            gq.append(local_quats[..., j, :])
+            gp.append(root_trans.expand(*batch, 3))
+        else:
+            gq.append(quat_mul(gq[p], local_quats[..., j, :]))
+            gp.append(gp[p] + quat_rotate(gq[p], off[..., j, :]))
+    return torch.stack(gp, -2), torch.stack(gq, -2)
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+@pytest.mark.parametrize("shape", [(), (1,), (2,), (7, 3)])
+@pytest.mark.parametrize("order", ["body", "smpl"])
+def test_level_batched_fk_equals_joint_by_joint_bit_for_bit(dtype, shape, order):
+    gen = torch.Generator().manual_seed(3)
+    lq = quat_normalize(torch.randn(*shape, 24, 4, generator=gen, dtype=dtype))
+    rt = torch.randn(*shape, 3, generator=gen, dtype=dtype)
+    for off in (None, torch.randn(*shape, 24, 3, generator=gen, dtype=dtype)):
+        got, want = fk.forward_kinematics(lq, rt, off, order), _joint_by_joint(lq, rt, off, order)
+        assert torch.equal(got[0], want[0]) and torch.equal(got[1], want[1])
+
+
+def test_fk_first_called_in_inference_mode_still_serves_autograd(monkeypatch):
+    monkeypatch.setattr(fk, "_LEVELS", {})
+    with torch.inference_mode():
+        fk.forward_kinematics(quat_normalize(torch.randn(24, 4)), torch.zeros(3))
+    lq = quat_normalize(torch.randn(24, 4)).requires_grad_()
+    pos, _ = fk.forward_kinematics(lq, torch.zeros(3))
+    pos.sum().backward()
+    assert lq.grad is not None and torch.isfinite(lq.grad).all()
