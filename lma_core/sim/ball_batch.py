@@ -219,6 +219,9 @@ class BatchedBallBackend:
         self.time = torch.zeros(num_worlds, dtype=torch.float64)
         self._cols_q, self._cols_v = torch.arange(m.nq), torch.arange(m.nv)
         self._bq, self._bv = self._cols_q[ix.ball_qpos], self._cols_v[ix.ball_qvel]
+        self._bp_sl = slice(ix.ball_qpos.start, ix.ball_qpos.start + 3)
+        self._bv_sl = slice(ix.ball_qvel.start, ix.ball_qvel.start + 3)
+        """The ball's position and linear velocity columns as slices: views for the stepping's reads and writes."""
         self._rq = [self._cols_q[p.qpos] for p in ix.players]
         self._rv = [self._cols_v[p.qvel] for p in ix.players]
         k = len(CONTACT_KINDS)
@@ -294,8 +297,8 @@ class BatchedBallBackend:
         beyond it, and for a non-finite ball, nothing is skipped."""
         n_sub = self.index.n_substeps
         big = self.dt * n_sub
-        p = self.qpos[:, self._bq[:3]]
-        v = self.qvel[:, self._bv[:3]]
+        p = self.qpos[:, self._bp_sl]
+        v = self.qvel[:, self._bv_sl]
         speed = (v.norm(dim=-1) + self._g_norm * big) * (self._e_max ** n_sub)
         if not bool((self.drag * self.dt * speed <= 1.0).all()):  # drag could flip and grow v: no bound
             return True, True, True, True
@@ -351,14 +354,14 @@ class BatchedBallBackend:
         (table top or court, floor, net, rackets), the rackets at ``rpos, rquat (N, P, .)`` moving
         with ``lin, ang (N, P, 3)``."""
         dt, r = self.dt, self.r
-        p = self.qpos[:, self._bq[:3]]
-        v = self.qvel[:, self._bv[:3]]
+        p = self.qpos[:, self._bp_sl]  # views: read before the writes at the end
+        v = self.qvel[:, self._bv_sl]
         acc = self.gravity - self.drag * v.norm(dim=-1, keepdim=True) * v
         v = v + acc * dt
         seg = v * dt
         if not any(near):  # free flight: nothing within reach this step
-            self.qpos[:, self._bq[:3]] = p + seg
-            self.qvel[:, self._bv[:3]] = v
+            self.qpos[:, self._bp_sl] = p + seg
+            self.qvel[:, self._bv_sl] = v
             return
         inf = torch.full_like(p[:, 0], math.inf)
         best_t, best_kind = inf.clone(), torch.full_like(inf, -1, dtype=torch.long)
@@ -449,7 +452,7 @@ class BatchedBallBackend:
             self._cpos[rows, kinds[rows]] = p_c[rows]
             self._csub[rows, kinds[rows]] = s
         p_end = torch.where(hit.unsqueeze(-1), p_c + v_new * dt * (1 - t), p + seg)
-        self.qpos[:, self._bq[:3]] = p_end
-        self.qvel[:, self._bv[:3]] = v_new
+        self.qpos[:, self._bp_sl] = p_end
+        self.qvel[:, self._bv_sl] = v_new
 
 __all__ = ["BatchedBallBackend", "ContactModel", "calibrate", "interp", "SHELL_ROLL", "SPEED_FRACTIONS"]
