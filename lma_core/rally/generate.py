@@ -53,6 +53,9 @@ class TrainedPlayers:
     """Checkpoint per seat (one entry: both seats), relative to the repository root."""
     note: str = ""
     """Shown next to the players in summaries when they are the default."""
+    modes: tuple[Literal["rally", "match"], ...] = ("rally", "match")
+    """Rally modes these players are the default for: interaction-stage players trained on the
+    cooperative task serve ``rally``, those trained on the competitive one ``match``."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -189,13 +192,16 @@ def _qualifies(cfg: RallyConfig, sp: SportPreset, sport: str | Path, sport_overr
     return _QUALIFIED[mem]
 
 
-def _default_players(cfg: RallyConfig, sp: SportPreset, qualify_args: tuple) -> tuple[str, list[Any], str]:
-    """Method, checkpoints and note of a sport's default players: the first ``prefer`` entry
-    whose checkpoints ship and that qualifies, else the configured fallback (with why)."""
+def _default_players(cfg: RallyConfig, sp: SportPreset, qualify_args: tuple,
+                     mode: str = "rally") -> tuple[str, list[Any], str]:
+    """Method, checkpoints and note of a sport's default players in ``mode``: the first ``prefer``
+    entry for that mode whose checkpoints ship and that qualifies, else the configured fallback (with why)."""
     d = cfg.players.get(sp.sport, SportPlayers())
     root = PRESETS_DIR.parent
     why = []
     for cand in d.prefer:
+        if mode not in cand.modes:
+            continue
         paths = [str(root / c) for c in cand.checkpoints]
         if not paths or not all(Path(p).is_file() for p in paths):
             continue  # not shipped yet
@@ -206,10 +212,12 @@ def _default_players(cfg: RallyConfig, sp: SportPreset, qualify_args: tuple) -> 
     return d.method, _seat_checkpoints([str(root / c) for c in d.checkpoints]), "; ".join([d.note, *why])
 
 
-def _shipped_checkpoints(cfg: RallyConfig, sp: SportPreset, method: str) -> list[Any]:
-    """A method named without checkpoints uses the sport's shipped ones for it (``prefer``), if any."""
+def _shipped_checkpoints(cfg: RallyConfig, sp: SportPreset, method: str, mode: str = "rally") -> list[Any]:
+    """A method named without checkpoints uses the sport's shipped ones for it (``prefer``), if
+    any: an entry for ``mode`` first, else any."""
     root = PRESETS_DIR.parent
-    for cand in cfg.players.get(sp.sport, SportPlayers()).prefer:
+    prefer = cfg.players.get(sp.sport, SportPlayers()).prefer
+    for cand in sorted(prefer, key=lambda c: mode not in c.modes):  # stable: the file's order within each group
         paths = [str(root / c) for c in cand.checkpoints]
         if cand.method == method and paths and all(Path(p).is_file() for p in paths):
             return _seat_checkpoints(paths)
@@ -218,7 +226,7 @@ def _shipped_checkpoints(cfg: RallyConfig, sp: SportPreset, method: str) -> list
 
 def _resolve_players(cfg: RallyConfig, sport: SportPreset, method: str | None, checkpoints: Any,
                      players: Sequence[Player | str] | None,
-                     qualify_args: tuple = ()) -> tuple[list[Player], list[dict[str, Any]]]:
+                     qualify_args: tuple = (), mode: str = "rally") -> tuple[list[Player], list[dict[str, Any]]]:
     """Two Player objects and their metadata, from explicit players, a method (inferred from the
     checkpoint's kind when only checkpoints are given), or the sport's defaults."""
     note = None
@@ -230,10 +238,10 @@ def _resolve_players(cfg: RallyConfig, sport: SportPreset, method: str | None, c
         specs = list(players)
         ckpts: list[Any] = [None, None]
     elif method is None and checkpoints is None:
-        m, ckpts, note = _default_players(cfg, sport, qualify_args)
+        m, ckpts, note = _default_players(cfg, sport, qualify_args, mode)
         specs = [m, m]
     elif checkpoints is None:
-        ckpts = _shipped_checkpoints(cfg, sport, method)
+        ckpts = _shipped_checkpoints(cfg, sport, method, mode)
         specs = [method, method]
     else:
         ckpts = _seat_checkpoints(checkpoints)
@@ -390,7 +398,7 @@ def generate_rally(sport: str | Path = "table_tennis", *, preset: str | Path | N
     if seconds is not None and not (0 < seconds <= cfg.max_seconds):
         raise ConfigError("generate_rally", "seconds", f"expected 0 < seconds <= {cfg.max_seconds:g}, found {seconds:g}")
     pls, player_meta = _resolve_players(cfg, sp, method, checkpoints, players,
-                                        (sport, sport_overrides, preset, overrides))
+                                        (sport, sport_overrides, preset, overrides), mode)
 
     latent = pls[0].body == "latent"
     fast = cfg.fast and supports(sp) and not latent

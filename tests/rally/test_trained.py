@@ -325,6 +325,25 @@ def test_shipped_task_policy_becomes_the_default_only_if_it_rallies(ckpts, tmp_p
     assert r.meta["players"][1]["checkpoint"] == str(ckpts["b"]) and "note" not in r.meta["players"][1]
 
 
+
+def test_a_match_only_entry_serves_match_mode_only(ckpts, tmp_path):
+    """`modes = ["match"]` (players trained on the competitive task): the default of --mode match,
+    skipped in cooperative rallies, and first for a method named without checkpoints in a match."""
+    lines = [f'extends = "{PRESETS_DIR / "rally.toml"}"', "players.table_tennis.prefer = [",
+             f'  {{ method = "task_policy", checkpoints = ["{ckpts["a"]}"], modes = ["match"], note = "match players" }},',
+             f'  {{ method = "task_policy", checkpoints = ["{ckpts["b"]}"], note = "rally players" }},', "]",
+             "[qualify]", "seconds = 1.0", "min_longest_rally = 0", "min_hits_per_player = 0"]
+    preset = tmp_path / "modes.toml"
+    preset.write_text("\n".join(lines) + "\n")
+    rally = generate_rally("table_tennis", seconds=0.5, seed=0, preset=str(preset)).meta["players"][0]
+    match = generate_rally("table_tennis", seconds=0.5, seed=0, preset=str(preset), mode="match").meta["players"][0]
+    assert rally["checkpoint"] == str(ckpts["b"]) and rally["note"].startswith("rally players; qualified")
+    assert match["checkpoint"] == str(ckpts["a"]) and match["note"].startswith("match players; qualified")
+    named = generate_rally("table_tennis", seconds=0.5, seed=0, preset=str(preset), mode="match", method="task_policy")
+    assert named.meta["players"][0]["checkpoint"] == str(ckpts["a"])
+    named = generate_rally("table_tennis", seconds=0.5, seed=0, preset=str(preset), method="task_policy")
+    assert named.meta["players"][0]["checkpoint"] == str(ckpts["b"])  # the rally entry before the match one
+
 def test_qualifying_verdict_is_reused_from_disk_by_a_new_process(ckpts, tmp_path, monkeypatch):
     from lma_core.rally import generate as gen
 
