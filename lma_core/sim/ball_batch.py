@@ -267,7 +267,7 @@ class BatchedBallBackend:
         dt, p = self.dt, self.num_players
         rpos, rquat = self.qpos[:, self._rpos], self.qpos[:, self._rquat]
         lin, ang = self.qvel[:, self._rlin], self.qvel[:, self._rang]
-        turn = torch.stack([axis_angle_to_quat(self.qvel[:, self._rv[q][3:6]] * dt) for q in range(p)], 1) if p else None
+        turn = axis_angle_to_quat(ang * dt) if p else None  # each racket's turn per physics step
         near = self._reach(rpos, lin)
         for s in range(self.index.n_substeps):
             self._substep(s, near, rpos, rquat, lin, ang)
