@@ -96,14 +96,15 @@ class InteractPlayer(LatentPlayer):
     def _set_targets(self, u: Tensor) -> None:
         """p_ball* of this seat from the strategy output ``u (N, 2)``, in every world of the env.
 
-        A batched ``SportVecEnv`` (the evaluation's worlds, seen through ``vec``) takes one target per
-        world; the one-world rally envs take world 0's through their own ``set_ball_target``."""
+        Envs built on a ``SportVecEnv`` (the evaluation's batched worlds and the rally's
+        ``VecRallyEnv``, both seen through ``vec``) take one target per world; the scalar
+        ``RallyEnv`` takes its one world's through its own ``set_ball_target``."""
         from lma_core.models.strategy import target_xy
         from lma_core.sim.vec_env import SportVecEnv
 
         xy = target_xy(u, *self._box(), self.seat)
         vec = getattr(self._env, "vec", None)
-        if isinstance(vec, SportVecEnv) and vec.num_worlds == xy.shape[0] and vec.num_worlds > 1:
+        if isinstance(vec, SportVecEnv):
             vec.set_ball_target(torch.arange(vec.num_worlds, device=vec.device), self.seat, xy)
         else:
             self._env.set_ball_target(self.seat, (float(xy[0, 0]), float(xy[0, 1])))

@@ -135,3 +135,5 @@ def test_strategy_sets_one_target_per_world_in_batched_worlds(runs):
         env.close()
     trials = play(None, sport="table_tennis", mode="rally", episodes=2, worlds=2, max_steps=15, players=pls)
     assert trials.steps == 15
+    one = play(None, sport="table_tennis", mode="rally", episodes=1, worlds=1, max_steps=5, players=pls)
+    assert one.steps == 5  # a batched env of one world takes the same path
