@@ -138,6 +138,8 @@ def task_eval(
     threads: int = typer.Option(2, help="Physics threads."),
     backend: str = typer.Option("mujoco", "--backend", help="Physics: mujoco or warp."),
     device: str = typer.Option("cpu", "--device", help="cpu, cuda or cuda:<i> (env tensors and the policy)."),
+    sport_set: list[str] = typer.Option([], "--sport-set", help="a.b=value on top of the sport preset the policy "
+                                        "trained in, e.g. launch.return_share=0 for the ball machine alone."),
 ) -> None:
     """Evaluate a task policy: hit, return and fall rates, landing error, J; per fixed target; PNGs."""
     with user_errors():
@@ -145,7 +147,8 @@ def task_eval(
         from lma_core.train.task_eval import evaluate_checkpoint
 
         check_placement(backend, device)
-        print_json(evaluate_checkpoint(checkpoint, episodes, envs, max_s, seed, corners, out, threads, backend, device))
+        print_json(evaluate_checkpoint(checkpoint, episodes, envs, max_s, seed, corners, out, threads, backend, device,
+                                       sport_overrides=sport_set))
 
 
 @app.command("tracker-eval")

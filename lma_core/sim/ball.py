@@ -318,7 +318,8 @@ def sample_launch(court: Court, cfg: LaunchConfig, receiver: Tensor, first: Tens
     ``first (N,)`` selects the episode's first ball (``cfg.first``: a "toss" from above the net
     or an "aimed" ball). Aimed balls start in the far-side box, fly at ``cfg.speed`` along x and
     land at a random point of the receiver's half between the flattest net-clearing landing and
-    ``land_end_margin`` inside the end line (paper A.1, SMPLOlympics). Samples are drawn for every
+    ``land_end_margin`` inside the end line (paper A.1, SMPLOlympics); a ``return_share`` of them
+    fly like an opponent's return instead (``LaunchConfig.return_*``). Samples are drawn for every
     world (so the random stream does not depend on which worlds launch) and mixed by ``first``.
     """
     n = receiver.shape[0]
@@ -331,6 +332,16 @@ def sample_launch(court: Court, cfg: LaunchConfig, receiver: Tensor, first: Tens
                          torch.full_like(speed, -cfg.land_x_min))
     far = torch.full_like(near, -(court.half_length - cfg.land_end_margin))
     land_x = torch.where(near > far, near + u_depth * (far - near), far)
+    if cfg.return_share > 0.0:
+        r_origin = uniform(cfg.return_origin_lo, cfg.return_origin_hi, (n,), gen, dev)
+        r_speed = uniform(*cfg.return_speed, (n,), gen, dev)
+        r_land_x = -uniform(*cfg.return_land_x, (n,), gen, dev)
+        r_land_y = uniform(*cfg.return_land_y, (n,), gen, dev)
+        like_return = torch.rand(n, generator=gen, device=dev) < cfg.return_share
+        origin = torch.where(like_return.unsqueeze(-1), r_origin, origin)
+        speed = torch.where(like_return, r_speed, speed)
+        land_x = torch.where(like_return, r_land_x, land_x)
+        land_y = torch.where(like_return, r_land_y, land_y)
     vel = aim(court, origin, torch.stack([land_x, land_y], dim=-1), speed)
 
     if cfg.first == "toss":

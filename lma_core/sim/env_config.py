@@ -50,14 +50,39 @@ class LaunchConfig:
     """Landing points are at least this far (m) from the net (tennis: deep balls only)."""
     land_end_margin: float = 0.05
     """Landing points are at least this far (m) inside the receiver's end line."""
+    return_share: float = 0.0
+    """Share of the aimed balls that fly like an opponent's return instead of the machine's shot:
+    struck lower and farther back (``return_origin_*``), slower (``return_speed``), looping onto
+    ``return_land_x/y``. Measured in rallies of the ball-machine-trained table-tennis policy, its
+    returns leave the racket at x 1.4-1.7 m, z 0.9-1.25 m, 3.6-4.1 m/s and land 0.6-1.1 m from the
+    net: a ball the machine never throws, so the receiver stood where it bounced (``body``
+    faults). 0 keeps the machine of paper A.1 alone (and its random stream unchanged)."""
+    return_origin_lo: Vec3 = (1.35, -0.5, 0.85)
+    """Lower corner of the box where return-like balls leave the (imagined) opponent's racket."""
+    return_origin_hi: Vec3 = (1.9, 0.5, 1.3)
+    """Upper corner of that box."""
+    return_speed: Range = (3.2, 4.6)
+    """Horizontal speed (m/s) of return-like balls along x, toward the receiver."""
+    return_land_x: Range = (0.4, 1.2)
+    """Distance (m) from the net of a return-like ball's landing point in the receiver's half
+    (a returning policy aims at p_ball*, 0.3-1.2 m from the net in ``EpisodeConfig.target_x``)."""
+    return_land_y: Range = (-0.7, 0.7)
+    """Lateral range (m) of a return-like ball's landing point."""
 
     def __post_init__(self) -> None:
-        for name in ("first_speed", "first_vy", "first_vz", "speed", "land_y"):
+        for name in ("first_speed", "first_vy", "first_vz", "speed", "land_y", "return_speed",
+                     "return_land_x", "return_land_y"):
             lo, hi = getattr(self, name)
             if lo > hi:
                 raise ValueError(f"{name}: lower bound {lo} above upper bound {hi}")
         if self.speed[0] <= 0 or self.first_speed[0] < 0:
             raise ValueError("speed: launch speeds toward the receiver must be positive")
+        if not 0.0 <= self.return_share <= 1.0:
+            raise ValueError(f"return_share: {self.return_share} is not a share in [0, 1]")
+        if self.return_speed[0] <= 0:
+            raise ValueError("return_speed: launch speeds toward the receiver must be positive")
+        if any(lo > hi for lo, hi in zip(self.return_origin_lo, self.return_origin_hi)):
+            raise ValueError("return_origin_lo: a coordinate above return_origin_hi's")
 
 
 @dataclass(frozen=True, kw_only=True)

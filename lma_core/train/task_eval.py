@@ -232,10 +232,12 @@ def nan_to_none(d: dict[str, float]) -> dict[str, float | None]:
 
 def evaluate_checkpoint(path: str | Path, episodes: int = 64, envs: int = 16, max_s: float = 120.0, seed: int = 0,
                         fixed_targets: bool = True, out_dir: str | Path | None = None, threads: int = 2,
-                        backend: str = "mujoco", device: str = "cpu") -> dict:
+                        backend: str = "mujoco", device: str = "cpu", sport_overrides: list[str] | tuple[str, ...] = ()) -> dict:
     """Evaluate a task-policy checkpoint in the sport world it was trained in; writes eval.json and PNGs.
 
     The sport env runs on ``backend`` (mujoco | warp) with its tensors and the policy on ``device``.
+    ``sport_overrides`` (``a.b=value``) change that world, e.g. ``launch.return_share=0`` to face
+    the ball machine alone after training on a mix.
 
     Random targets as in training, then (``fixed_targets``) p_ball* fixed at each corner of the
     target box; a PNG of where the returns landed per target, and the run's learning curves when
@@ -255,7 +257,10 @@ def evaluate_checkpoint(path: str | Path, episodes: int = 64, envs: int = 16, ma
     device = check_placement(backend, device)
     policy, meta = load_task_policy(path)
     policy.to(device)
-    preset = from_dict(SportPreset, meta["sport_preset"], source=f"{path} (sport_preset)")
+    from lma_core.config.loader import apply_overrides
+
+    sport_doc = apply_overrides(dict(meta["sport_preset"]), list(sport_overrides), source="--sport-set")
+    preset = from_dict(SportPreset, sport_doc, source=f"{path} (sport_preset)")
     tier = "latent" if meta.get("arch", {}).get("prior_arch", {}).get("tier") == "latent" else "physics"
     if tier == "latent":  # the kinematic world the policy trained in, on its ball engine
         from lma_core.train.latent_world import make_latent_backend
@@ -269,7 +274,7 @@ def evaluate_checkpoint(path: str | Path, episodes: int = 64, envs: int = 16, ma
     out.mkdir(parents=True, exist_ok=True)
     try:
         res = run_episodes(env, policy, episodes, max_steps, seed, keep_landings=True).summary(env.dt)
-        doc: dict = {"checkpoint": str(ckpt), "sport": preset.sport, "tier": tier,
+        doc: dict = {"checkpoint": str(ckpt), "sport": preset.sport, "tier": tier, "sport_overrides": list(sport_overrides),
                      "backend": backend if isinstance(backend, str) else type(backend).__name__, "device": device,
                      "env_steps": meta.get("env_steps"),
                      "prior_random_weights": meta.get("prior", {}).get("random_weights"), "episodes_asked": episodes,

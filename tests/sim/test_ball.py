@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 import torch
 from scipy.integrate import solve_ivp
 
@@ -96,6 +97,36 @@ def test_machine_launches_land_in_the_receivers_half():
     assert torch.allclose(pos[:, 2], torch.full((n,), 1.4)) and (pos[:, 0] == 0).all()
     speed = -vel[:, 0] * (1 - 2 * receiver)
     assert (speed >= 2.0).all() and (speed <= 3.0).all() and (vel[:, 2] == 0).all()
+
+
+def test_return_like_launches_share_origin_speed_and_landing():
+    g = torch.Generator().manual_seed(11)
+    n = 4000
+    receiver = torch.randint(0, 2, (n,), generator=g)
+    cfg = LaunchConfig(return_share=0.5)
+    pos, vel = sample_launch(TT, cfg, receiver, torch.zeros(n, dtype=torch.bool), g)
+    own = mirror(pos, receiver)  # the launch box as written, for player 0
+    like = own[:, 2] < cfg.origin_lo[2]  # the return box lies below the machine's (0.85-1.3 vs 1.3-1.6)
+    share = like.double().mean().item()
+    assert 0.46 < share < 0.54
+    land = mirror(predict_landing(TT, pos, vel), receiver)
+    assert torch.allclose((-land[like, 0]).min(), torch.tensor(cfg.return_land_x[0], dtype=land.dtype), atol=0.02)
+    assert (-land[like, 0] <= cfg.return_land_x[1] + 0.02).all() and (-land[like, 0] >= cfg.return_land_x[0] - 0.02).all()
+    assert (land[like, 1].abs() <= cfg.return_land_y[1] + 0.02).all()
+    speed = vel[:, 0].abs()
+    assert (speed[like] >= cfg.return_speed[0] - 1e-5).all() and (speed[like] <= cfg.return_speed[1] + 1e-5).all()
+    assert (own[like, 0] >= cfg.return_origin_lo[0] - 1e-6).all() and (own[like, 0] <= cfg.return_origin_hi[0] + 1e-6).all()
+    t_net = -pos[:, 0] / vel[:, 0]
+    z_net = pos[:, 2] + vel[:, 2] * t_net - 0.5 * TT.gravity * t_net ** 2
+    assert (z_net > TT.net_top + TT.ball_radius).all()
+    assert in_half(TT, mirror(land, receiver), receiver).all()
+    # share 0 keeps the machine's random stream exactly
+    a = sample_launch(TT, LaunchConfig(), receiver, torch.zeros(n, dtype=torch.bool), torch.Generator().manual_seed(3))
+    b = sample_launch(TT, LaunchConfig(return_share=0.0, return_speed=(1.0, 2.0)), receiver,
+                      torch.zeros(n, dtype=torch.bool), torch.Generator().manual_seed(3))
+    assert torch.equal(a[1], b[1])
+    with pytest.raises(ValueError, match="return_share"):
+        LaunchConfig(return_share=1.5)
 
 
 def test_launch_stream_is_seeded():

@@ -93,3 +93,28 @@ def test_fixed_target_holds_for_every_ball_in_the_real_env(tmp_path):
     png = plot_landings(SimpleNamespace(half_length=1.37, half_width=0.7625), {"deep_right": (1.2, -0.6)},
                         {"deep_right": torch.tensor([[1.0, -0.5], [1.1, -0.4]])}, tmp_path / "l.png")
     assert png.stat().st_size > 1000
+
+
+def test_sport_overrides_change_the_evaluated_world(tmp_path):
+    """``--sport-set``: the shipped latent policy evaluated against return-like balls only; a bad value is one line."""
+    from pathlib import Path
+
+    from typer.testing import CliRunner
+
+    from lma_core.cli.main import app
+
+    ckpt = Path(__file__).resolve().parents[2] / "presets" / "weights" / "task_latent_table_tennis_cpu.json"
+    cli = CliRunner()
+    out = tmp_path / "eval"
+    res = cli.invoke(app, ["train", "task-eval", "--checkpoint", str(ckpt), "--episodes", "2", "--envs", "2",
+                           "--max-s", "2", "--threads", "1", "--no-corners", "--out", str(out),
+                           "--sport-set", "launch.return_share=1.0"])
+    assert res.exit_code == 0, res.output
+    import json
+
+    doc = json.loads((out / "eval.json").read_text())
+    assert doc["sport_overrides"] == ["launch.return_share=1.0"]
+    bad = cli.invoke(app, ["train", "task-eval", "--checkpoint", str(ckpt), "--episodes", "1", "--envs", "1",
+                           "--max-s", "1", "--threads", "1", "--no-corners", "--out", str(tmp_path / "bad"),
+                           "--sport-set", "launch.return_share=1.5"])
+    assert bad.exit_code == 2 and "return_share" in bad.output and "Traceback" not in bad.output
