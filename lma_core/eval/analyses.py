@@ -9,6 +9,7 @@ Sobol sensitivity, latent space, landing maps, motion quality.
 from __future__ import annotations
 
 import json
+from collections import Counter
 from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
 
@@ -63,12 +64,13 @@ def rally_counts(pairings: Sequence[str] | Mapping[str, Sequence[str]], cfg: Eva
     total = sum(len(v) for v in groups.values())
     done = 0
     for label, texts in groups.items():
-        hits, trunc, unstable, steps, wall = [], 0, 0, 0, 0.0
+        hits, endings, trunc, unstable, steps, wall = [], [], 0, 0, 0, 0.0
         for k, text in enumerate(texts):
             n = rc.trials // len(texts) + (1 if k < rc.trials % len(texts) else 0)
             tr = play(parse_pairing(text), sport=cfg.sport, mode="rally", episodes=n, worlds=rc.worlds,
                       max_steps=rc.max_steps, seed=rc.seed + k, physics_threads=rc.physics_threads)
             hits.append(tr.rally_hits)
+            endings += tr.ending.tolist()
             trunc, unstable, steps, wall = trunc + int(tr.truncated.sum()), unstable + tr.unstable, steps + tr.steps, wall + tr.wall_s
             done += 1
             if progress is not None:
@@ -78,14 +80,14 @@ def rally_counts(pairings: Sequence[str] | Mapping[str, Sequence[str]], cfg: Eva
         per[label] = {"pairings": list(texts), "trials": int(len(h)), "mean": float(h.mean()) if len(h) else None,
                       "std": float(h.std(ddof=1)) if len(h) > 1 else None, "max": int(h.max()) if len(h) else None,
                       "truncated": trunc, "unstable": unstable, "steps": steps, "wall_s": round(wall, 2),
-                      "counts": h.tolist()}
+                      "endings": dict(Counter(endings).most_common()), "counts": h.tolist()}
     cmp = compare_groups(means, cfg.stats.star_levels) if len(means) > 1 else {
         "groups": {k: {"n": len(v), "mean": float(v.mean()) if len(v) else None,
                        "std": float(v.std(ddof=1)) if len(v) > 1 else None} for k, v in means.items()},
         "anova": None, "posthoc": []}
     doc = {"analysis": "rally_counts", "sport": cfg.sport, "group_size": g, "pairings": per, "comparison": cmp,
            "note": "count = legal strokes before the point ended; 'truncated' trials hit the episode time limit "
-                   "(their count is a lower bound)"}
+                   "(their count is a lower bound); 'endings' = how the points ended (the fault's reason)"}
     doc["figures"] = [str(plots.bars_with_stars(cmp, out / "rally_counts.png", f"rally count (means of {g})",
                                                 f"{cfg.sport}: rally counts (Fig. 5)"))]
     write_json(doc, out / "rally_counts.json")

@@ -16,7 +16,7 @@ bound); worlds whose physics went unstable are dropped and counted.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
@@ -24,6 +24,7 @@ import numpy as np
 import torch
 
 from lma_core.errors import ConfigError
+from lma_core.sim.events import REASONS
 
 
 @dataclass(frozen=True)
@@ -100,6 +101,9 @@ class Trials:
     """Episodes dropped because the physics went unstable."""
     wall_s: float
     """Wall time of the play."""
+    ending: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype="<U16"))
+    """How each trial's point ended (``lma_core.sim.events.REASONS``: "missed", "body", "out", ...;
+    "none" at the time limit), the first thing to read when rallies are short."""
 
 
 def load_pair(pair: tuple[PlayerSpec, PlayerSpec], sport_preset: Any) -> list[Any]:
@@ -149,6 +153,7 @@ def play(pair: tuple[PlayerSpec, PlayerSpec], *, sport: str, mode: str, episodes
     hits: list[int] = []
     win: list[int] = []
     trunc: list[bool] = []
+    why: list[int] = []
     steps = unstable = 0
     try:
         with torch.inference_mode():
@@ -175,6 +180,7 @@ def play(pair: tuple[PlayerSpec, PlayerSpec], *, sport: str, mode: str, episodes
                     hits += info["rally_hits"][ok].tolist()
                     win += info["winner"][ok].tolist()
                     trunc += truncated[ok].tolist()
+                    why += info["reason"][ok].tolist()
                     if progress is not None:
                         progress(min(len(hits), episodes), episodes)
     finally:
@@ -182,4 +188,4 @@ def play(pair: tuple[PlayerSpec, PlayerSpec], *, sport: str, mode: str, episodes
     n = min(len(hits), episodes)
     return Trials(rally_hits=np.asarray(hits[:n], np.int64), winner=np.asarray(win[:n], np.int64),
                   truncated=np.asarray(trunc[:n], bool), steps=steps, unstable=unstable,
-                  wall_s=time.perf_counter() - t0)
+                  wall_s=time.perf_counter() - t0, ending=np.asarray([REASONS[int(r)] for r in why[:n]], dtype="<U16"))

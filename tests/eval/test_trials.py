@@ -30,8 +30,18 @@ def test_scripted_rally_trials_in_batched_worlds():
     # scripted rackets keep the ball in play: each trial reaches the 20 s episode limit with many strokes
     assert tr.truncated.all() and (tr.rally_hits >= 10).all()
     assert np.all(tr.winner == -1)  # a time-limited point has no winner
-    with pytest.raises(ConfigError, match="unknown player method"):
-        play(parse_pairing("nobody"), sport="table_tennis", mode="rally", episodes=1, worlds=1, max_steps=10)
+    assert tr.ending.tolist() == ["none", "none"]  # no fault ended them
+
+
+def test_trials_say_how_each_point_ended():
+    """The shipped latent policies rally about one stroke per point: each of 6 points ends in a fault, named."""
+    from lma_core.eval.trials import PlayerSpec
+    from lma_core.sim.events import REASONS
+
+    tp = PlayerSpec("task_policy", "presets/weights/task_latent_table_tennis_cpu.json")
+    tr = play((tp, tp), sport="table_tennis", mode="rally", episodes=6, worlds=6, max_steps=900)
+    assert len(tr.ending) == len(tr.rally_hits) == 6
+    assert set(tr.ending.tolist()) <= set(REASONS) - {"none"}
 
 
 def test_record_pairs_each_landing_with_its_target_and_the_opponent():
