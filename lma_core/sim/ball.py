@@ -315,9 +315,9 @@ def sample_launch(court: Court, cfg: LaunchConfig, receiver: Tensor, first: Tens
                   gen: torch.Generator) -> tuple[Tensor, Tensor]:
     """A batch of machine launches toward ``receiver (N,)``: positions and velocities ``(N,3)``.
 
-    ``first (N,)`` selects the episode's first ball (``cfg.first``: a "toss" from above the net
-    or an "aimed" ball). Aimed balls start in the far-side box, fly at ``cfg.speed`` along x and
-    land at a random point of the receiver's half between the flattest net-clearing landing and
+    ``first (N,)`` selects the episode's first ball (``cfg.first``: a "toss" from above the net,
+    for a ``first_toss_share`` of the episodes, or an "aimed" ball). Aimed balls start in the
+    far-side box, fly at ``cfg.speed`` along x and land at a random point of the receiver's half between the flattest net-clearing landing and
     ``land_end_margin`` inside the end line (paper A.1, SMPLOlympics); a ``return_share`` of them
     fly like an opponent's return instead (``LaunchConfig.return_*``). Samples are drawn for every
     world (so the random stream does not depend on which worlds launch) and mixed by ``first``.
@@ -349,6 +349,8 @@ def sample_launch(court: Court, cfg: LaunchConfig, receiver: Tensor, first: Tens
         t_vel = torch.stack([-uniform(*cfg.first_speed, (n,), gen, dev),
                              uniform(*cfg.first_vy, (n,), gen, dev),
                              uniform(*cfg.first_vz, (n,), gen, dev)], dim=-1)
+        if cfg.first_toss_share < 1.0:
+            first = first & (torch.rand(n, generator=gen, device=dev) < cfg.first_toss_share)
         origin = torch.where(first.unsqueeze(-1), t_origin, origin)
         vel = torch.where(first.unsqueeze(-1), t_vel, vel)
     return mirror(origin, receiver), mirror(vel, receiver)

@@ -26,6 +26,11 @@ class LaunchConfig:
     first: Literal["toss", "aimed"] = "toss"
     """First ball of an episode: "toss" (SMPLOlympics table tennis: from above the net, horizontal
     speed ``first_speed`` toward the player, no aiming) or "aimed" (like every later ball)."""
+    first_toss_share: float = 1.0
+    """With ``first = "toss"``: the share of episodes whose first ball is tossed; the others open
+    with an aimed ball. A task episode ends at the first miss, so with every first ball tossed a
+    policy that returns the toss and nothing else scores a return rate of 0.5 (measured on the
+    latent table-tennis policy: 2.0 balls per episode, the toss returned, every aimed ball missed)."""
     first_origin_lo: Vec3 = (0.0, 0.0, 1.4)
     """Lower corner of the box the tossed first ball starts in."""
     first_origin_hi: Vec3 = (0.0, 0.0, 1.4)
@@ -77,6 +82,8 @@ class LaunchConfig:
                 raise ValueError(f"{name}: lower bound {lo} above upper bound {hi}")
         if self.speed[0] <= 0 or self.first_speed[0] < 0:
             raise ValueError("speed: launch speeds toward the receiver must be positive")
+        if not 0.0 <= self.first_toss_share <= 1.0:
+            raise ValueError(f"first_toss_share: {self.first_toss_share} is not a share in [0, 1]")
         if not 0.0 <= self.return_share <= 1.0:
             raise ValueError(f"return_share: {self.return_share} is not a share in [0, 1]")
         if self.return_speed[0] <= 0:

@@ -129,6 +129,20 @@ def test_return_like_launches_share_origin_speed_and_landing():
         LaunchConfig(return_share=1.5)
 
 
+def test_first_toss_share_opens_the_other_episodes_with_aimed_balls():
+    g = torch.Generator().manual_seed(5)
+    n = 4000
+    receiver = torch.zeros(n, dtype=torch.long)
+    pos, vel = sample_launch(TT, LaunchConfig(first_toss_share=0.3), receiver, torch.ones(n, dtype=torch.bool), g)
+    tossed = (pos[:, 0] == 0) & (pos[:, 2] == 1.4)
+    assert 0.27 < tossed.double().mean().item() < 0.33
+    assert (pos[~tossed, 0] >= 1.37 - 1e-6).all()  # the rest start in the machine's box
+    later, _ = sample_launch(TT, LaunchConfig(first_toss_share=0.3), receiver, torch.zeros(n, dtype=torch.bool), g)
+    assert (later[:, 0] != 0).all()  # later balls are never tossed
+    with pytest.raises(ValueError, match="first_toss_share"):
+        LaunchConfig(first_toss_share=-0.1)
+
+
 def test_launch_stream_is_seeded():
     r = torch.tensor([0, 1, 0])
     f = torch.tensor([True, False, False])
