@@ -151,6 +151,20 @@ def motion(pairings: list[str] = typer.Argument(..., help="Pairings whose genera
          lambda c, o, p: analyses_model.motion(pairings, c, o, library, p))
 
 
+@app.command("physics-pass")
+def physics_pass(rally: Path = typer.Option(..., "--rally", help="Rally file (.npz) whose players the tracker follows."),
+                 tracker: Path = typer.Option(Path("presets/weights/tracker_cpu.json"), "--tracker",
+                                              help="Tracker checkpoint (.json beside its .safetensors)."),
+                 preset: Optional[str] = _PRESET, overrides: Optional[list[str]] = _SET,
+                 out: Path = _OUT, progress: str = PROGRESS_OPTION) -> None:
+    """Both players as MuJoCo humanoids following the rally's motion with the tracker, the ball
+    re-simulated: per-frame MPJPE, falls, and which of the rally's hits survive."""
+    from lma_core.eval.physics_pass import run_physics_pass
+
+    _run("physics_pass", progress, preset, overrides, None, out,
+         lambda c, o, p: run_physics_pass(rally, tracker, c.physics_pass, o, p))
+
+
 # Sub-commands from other modules register here, one line each, e.g.
 # app.command("prior")(importlib.import_module("lma_core.cli.eval_prior").prior)
 app.command("prior")(importlib.import_module("lma_core.cli.eval_prior").prior)

@@ -150,6 +150,30 @@ class MotionConfig:
     """Length of each generated rally (s)."""
 
 
+@dataclass(frozen=True, kw_only=True)
+class PhysicsPassConfig:
+    """The physics pass over a latent-tier rally (``lma eval physics-pass``, ``lma_core.eval.physics_pass``)."""
+
+    tracker_preset: str = "tracker_cpu"
+    """Tracker preset whose evaluation tests are applied (``termination_distance`` for the strict
+    test, ``success_mean_distance`` / ``success_exclude`` for the PHC-style one); the actions keep
+    the checkpoint's own settings (action mode, velocity lead)."""
+    hit_window_frames: int = 2
+    """A kinematic hit survives if the re-simulated ball touches the same player's racket within
+    this many frames of it (the recorded event and the contact step may be a frame apart; 2 allows one more)."""
+    ground_baseline: bool = True
+    """Also follow each player's points in the tracker's own training scene (flat ground, no
+    racket, no ball), to tell what the sport scene adds to the falls."""
+    physics_threads: int = 1
+    """MuJoCo threads."""
+
+    def __post_init__(self) -> None:
+        if self.hit_window_frames < 0:
+            raise ValueError("hit_window_frames must be >= 0")
+        if self.physics_threads < 1:
+            raise ValueError("physics_threads must be >= 1")
+
+
 REPORT_SECTIONS = ("curves", "rally_counts", "elo", "timing", "sobol", "latent", "landing", "motion")
 """Every analysis ``lma report`` can run, in report order."""
 
@@ -203,6 +227,8 @@ class EvalConfig:
     """Per-action compute time."""
     motion: MotionConfig = field(default_factory=MotionConfig)
     """Motion quality."""
+    physics_pass: PhysicsPassConfig = field(default_factory=PhysicsPassConfig)
+    """The physics pass over latent-tier rallies."""
     report: ReportConfig = field(default_factory=ReportConfig)
     """What ``lma report`` runs."""
 

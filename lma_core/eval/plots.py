@@ -217,3 +217,35 @@ def motion_bars(rows: Mapping[str, Mapping[str, Any]], path: str | Path,
         ax.tick_params(labelsize=7)
     fig.tight_layout()
     return _save(fig, path)
+
+
+def physics_pass_mpjpe(doc: Mapping[str, Any], path: str | Path) -> Path:
+    """MPJPE per frame of each player in a physics pass (log scale), points cut by dashed lines,
+    falls marked (x strict, v PHC-style), kinematic hits as dots at the top (filled: survived)."""
+    plt = _plt()
+    err = np.array(doc["samples"]["mpjpe_mm"], float)  # (P, T)
+    fps = float(doc["fps"])
+    t = np.arange(err.shape[1]) / fps
+    fig, ax = plt.subplots(figsize=(9.0, 3.6))
+    top = np.nanmax(err) * 1.6 if np.isfinite(err).any() else 1000.0
+    for p, pl in enumerate(doc["players"]):
+        c = f"C{p}"
+        ax.plot(t, err[p], color=c, lw=1, label=f"player {p}: mean {pl['mpjpe_mm_mean']} mm")
+        for q in pl["points"]:
+            for key, marker in (("fall_frame_strict", "x"), ("fall_frame_phc", "v")):
+                f = q[key]
+                if f is not None and np.isfinite(err[p, f]):
+                    ax.plot(f / fps, err[p, f], marker, color=c, ms=7)
+    for q in doc["players"][0]["points"][1:]:
+        ax.axvline(q["start_frame"] / fps, color="0.6", ls="--", lw=0.8)
+    for h in doc["hits"]:
+        ax.plot(h["frame"] / fps, top / 1.25, "o", color=f"C{h['player']}", ms=6,
+                mfc=f"C{h['player']}" if h["survived"] else "none")
+    ax.set_yscale("log")
+    ax.set_ylim(top=top)
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("MPJPE (mm)")
+    ax.set_title("physics pass: x strict fall, v PHC-style fall, o kinematic hit (filled: survived)", fontsize=9)
+    ax.legend(fontsize=7, loc="lower right")
+    fig.tight_layout()
+    return _save(fig, path)
