@@ -2,9 +2,11 @@
 
 The latent tier's bodies come from a kinematic motion prior (no physics on them); only the ball is
 simulated. This pass puts both players into the sport scene as MuJoCo humanoids (the physics
-tier's own scene: table, net, floor, ball, rackets held by the right hands), drives each with the
-PHC-style tracker following that player's kinematic motion, and re-simulates the ball against the
-simulated rackets from the rally's ball state. It measures, per player and frame:
+tier's own scene: table, net, floor, rackets held by the right hands), drives each with the
+PHC-style tracker following that player's kinematic motion, and re-simulates the ball from the
+rally's ball state against rackets that follow the simulated hands, in the latent tier's own ball
+world (:mod:`lma_core.eval.physics_pass_ball`: driven by the rally's own poses it reproduces the
+recorded ball, so the bodies are the only difference). It measures, per player and frame:
 
 - MPJPE (mm) of the simulated bodies against the kinematic ones;
 - falls, by the tracker's own two evaluation tests (``tracking_env.evaluate_tracking``): strict
@@ -33,7 +35,6 @@ import torch
 from lma_core.errors import LmaError
 from lma_core.rally.format import Rally
 from lma_core.sim.backend import contact_kind
-from lma_core.skeleton.rotations import quat_angular_velocity, quat_conj, quat_rotate
 
 Progress = Callable[[int, int], None]
 
@@ -95,19 +96,6 @@ class PlayerView:
         raise LmaError("a PlayerView does not step: the two-player backend steps both players together")
 
 
-def ball_start(rally: Rally, frame: int, dt: float, gravity: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Ball qpos (7) and qvel (6) at ``frame`` from the recorded positions and spins: the velocity
-    is the forward difference corrected for gravity over the frame (exact for a drag-free flight),
-    the spin the rotation from this frame's orientation to the next."""
-    nxt = min(frame + 1, rally.num_frames - 1)
-    p0, p1 = rally.ball_pos[frame], rally.ball_pos[nxt]
-    vel = (p1 - p0) / dt - 0.5 * gravity * dt if nxt > frame else np.zeros(3)
-    q0, q1 = (torch.from_numpy(rally.ball_quat[i]) for i in (frame, nxt))
-    w_world = quat_angular_velocity(q0, q1, dt) if nxt > frame else torch.zeros(3, dtype=torch.float64)
-    w_local = quat_rotate(quat_conj(q0), w_world).numpy()  # MuJoCo's free joint: angular velocity in the body frame
-    return np.concatenate([p0, rally.ball_quat[frame]]), np.concatenate([vel, w_local])
-
-
 def kinematic_hits(rally: Rally) -> list[tuple[int, int]]:
     """(frame, player) of every racket hit the rally recorded."""
     e = rally.events
@@ -167,12 +155,15 @@ def simulate(rally: Rally, policy, env_cfg, threads: int = 1, progress: Progress
     from lma_core.sim.sport import load_sport
     from lma_core.train.tracking_env import TrackingEnv
 
+    from lma_core.eval.physics_pass_ball import BallWorld
+
     sport = load_sport(str(rally.meta.get("sport", "table_tennis")))
-    scene = build_scene(sport, 2, players="humanoid", with_ball=True)
+    scene = build_scene(sport, 2, players="humanoid", with_ball=False)
     dt = float(scene.index.control_dt)
     if abs(dt * rally.fps - 1.0) > 1e-6:
         raise LmaError(f"the rally runs at {rally.fps:g} fps but the scene's control rate is {1 / dt:g} Hz: resample it first")
     backend = make_backend(scene, 1, "mujoco", "cpu", threads=threads)
+    ball = BallWorld(sport)
     spans = point_spans(rally)
     envs = [TrackingEnv(env_cfg, player_library(rally, p, spans), PlayerView(backend, p), dt, random_start=False)
             for p in range(2)]
@@ -180,7 +171,6 @@ def simulate(rally: Rally, policy, env_cfg, threads: int = 1, progress: Progress
     res = PassResult(mpjpe_mm=np.full((T, 2), np.nan), fail_strict=np.zeros((T, 2), bool), fail_phc=np.zeros((T, 2), bool),
                      racket_pos=np.full((T, 2, 3), np.nan), ball_pos=np.full((T, 3), np.nan),
                      racket_touch=np.zeros((T, 2), bool), spans=spans, unstable_frames=[])
-    gravity = np.asarray(scene.model.opt.gravity, dtype=np.float64)
     steps = [0]
 
     def tick() -> None:
@@ -191,26 +181,25 @@ def simulate(rally: Rally, policy, env_cfg, threads: int = 1, progress: Progress
     try:
         with torch.no_grad():
             for i, span in enumerate(spans):
-                _play_point(rally, backend, envs, i, span, gravity, policy, res, tick)
+                _play_point(rally, backend, ball, envs, i, span, policy, res, tick)
     finally:
+        ball.close()
         close = getattr(backend, "close", None)
         if close is not None:
             close()
     return res
 
 
-def _play_point(rally: Rally, backend, envs, clip: int, span: PointSpan, gravity: np.ndarray, policy,
+def _play_point(rally: Rally, backend, ball, envs, clip: int, span: PointSpan, policy,
                 res: PassResult, tick: Callable[[], None]) -> None:
-    """One point: reference-state start of both players and the ball, then tracker steps to its end."""
-    ix, one = backend.index, torch.zeros(1, dtype=torch.long)
+    """One point: reference-state start of both players and the ball, then tracker steps to its end;
+    after each physics step the ball world's rackets move with the simulated hands."""
+    one = torch.zeros(1, dtype=torch.long)
     for env in envs:
         env.start_at(one, torch.tensor([clip]), torch.zeros(1, dtype=torch.float64))
-    st = backend.state()
-    qpos, qvel = st.qpos[:1].clone(), st.qvel[:1].clone()
-    bq, bv = ball_start(rally, span.start, float(ix.control_dt), gravity)
-    qpos[0, ix.ball_qpos], qvel[0, ix.ball_qvel] = torch.from_numpy(bq).to(qpos), torch.from_numpy(bv).to(qvel)
-    backend.write_state(one, qpos, qvel)
-    _record(backend, envs, span.start, res)
+    nxt = min(span.start + 1, rally.num_frames - 1)
+    ball.start(_poses(backend), rally.ball_pos[span.start], rally.ball_pos[nxt])
+    _record(backend, ball, envs, span.start, res)
     tick()
     for f in range(span.start + 1, span.end):
         obs = [env._obs(env._sim_state()) for env in envs]
@@ -218,19 +207,30 @@ def _play_point(rally: Rally, backend, envs, clip: int, span: PointSpan, gravity
         for env in envs:
             env.steps += 1
         tick()
-        if bool(backend.state().unstable[0]):
+        unstable = bool(backend.state().unstable[0])
+        if not unstable:
+            ball.step(_poses(backend))
+        if unstable or bool(ball.state().unstable[0]):
             res.unstable_frames.append(f)  # a broken world: the rest of the point stays unmeasured (NaN)
             for _ in range(f + 1, span.end):
                 tick()
             return
-        _record(backend, envs, f, res)
+        _record(backend, ball, envs, f, res)
 
 
-def _record(backend, envs, f: int, res: PassResult) -> None:
+def _poses(backend) -> torch.Tensor:
+    """The simulated players' poses as the ball world's controls ``(2, POSE_DIM)``."""
+    from lma_core.eval.physics_pass_ball import local_from_world, pose_vector
+
+    st = backend.state()
+    return pose_vector(st.body_pos[0, :, 0], local_from_world(st.body_quat[0].double()))
+
+
+def _record(backend, ball, envs, f: int, res: PassResult) -> None:
     """Frame ``f``'s measurements: each player against its reference, rackets, ball, racket touches."""
     from lma_core.train.tracking import mean_distance, mpjpe_mm, too_far
 
-    st = backend.state()
+    st = ball.state()
     for p, env in enumerate(envs):
         cur = env._sim_state()
         ref = env._ref_body(env.clip, env._time())
@@ -374,7 +374,8 @@ def run_physics_pass(rally_path, tracker_path, cfg, out_dir, progress: Progress 
     doc: dict[str, Any] = {"rally": str(rally_path), "tracker": str(tracker_path),
                            "tracker_env_steps": meta.get("env_steps"), "sport": rally.meta.get("sport"),
                            "tiers": [pl.get("tier") for pl in rally.meta.get("players", [])],
-                           "fidelity": "both players simulated in the sport scene, ball re-simulated against the simulated rackets",
+                           "fidelity": "both players simulated (MuJoCo humanoids, sport scene); the ball re-simulated in the "
+                                       "latent tier's ball world against rackets held by the simulated hands",
                            "tests": {"termination_distance_m": env_cfg.termination_distance,
                                      "success_mean_distance_m": env_cfg.success_mean_distance,
                                      "success_exclude": list(env_cfg.success_exclude),

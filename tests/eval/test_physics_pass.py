@@ -125,6 +125,31 @@ def latent_rally(tmp_path_factory):
     return path
 
 
+def test_ball_world_replays_the_rally_with_its_own_bodies(latent_rally):
+    """Driven by the rally's own (kinematic) poses, the pass's ball world gives back the recorded
+    ball and every recorded hit at its frame: the pass's ball differs only through the bodies."""
+    from lma_core.eval.physics_pass_ball import BallWorld, pose_vector
+    from lma_core.sim.backend import contact_kind
+    from lma_core.sim.sport import load_sport
+
+    rally = Rally.load(latent_rally)
+    world = BallWorld(load_sport("table_tennis"))
+    lq, rp = torch.from_numpy(rally.local_quat), torch.from_numpy(rally.root_pos)
+    ball, touch = np.zeros((rally.num_frames, 3)), np.zeros((rally.num_frames, 2), bool)
+    for s in pp.point_spans(rally):
+        world.start(pose_vector(rp[s.start], lq[s.start]), rally.ball_pos[s.start], rally.ball_pos[s.start + 1])
+        ball[s.start] = world.state().ball_pos[0].numpy()
+        for f in range(s.start + 1, s.end):
+            world.step(pose_vector(rp[f], lq[f]))
+            st = world.state()
+            ball[f] = st.ball_pos[0].numpy()
+            touch[f] = [bool(st.ball_contact[0, contact_kind(f"racket_{p}")]) for p in range(2)]
+    world.close()
+    np.testing.assert_allclose(ball, rally.ball_pos, atol=1e-4)
+    replayed = sorted((int(f), p) for p in range(2) for f in pp.contact_onsets(touch[:, p]))
+    assert replayed == sorted(pp.kinematic_hits(rally)) and len(replayed) >= 1
+
+
 def test_cli_writes_the_report_and_figure(latent_rally, tmp_path):
     out = tmp_path / "pass"
     r = CliRunner().invoke(app, ["eval", "physics-pass", "--rally", str(latent_rally), "--tracker", TRACKER,
