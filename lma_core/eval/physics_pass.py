@@ -137,9 +137,9 @@ class PassResult:
     fail_phc: np.ndarray
     """(T, 2) bool: the PHC-style test fails at this frame."""
     racket_pos: np.ndarray
-    """(T, 2, 3) simulated racket face centres."""
+    """(T, 2, 3) racket face centres in the ball world (held by the simulated hands)."""
     ball_pos: np.ndarray
-    """(T, 3) re-simulated ball."""
+    """(T, 3) re-simulated ball (the latent tier's ball world)."""
     racket_touch: np.ndarray
     """(T, 2) bool: the re-simulated ball touched that player's racket in the step that ends at this frame."""
     spans: list[PointSpan]

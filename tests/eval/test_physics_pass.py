@@ -18,7 +18,6 @@ from lma_core.eval.config import PhysicsPassConfig
 from lma_core.models.kinematic_pose import rest_pose
 from lma_core.rally.format import Events, Rally
 from lma_core.skeleton.fk import forward_kinematics_np
-from lma_core.skeleton.rotations import quat_about_axis
 from lma_core.train.tracker import load_tracker
 
 TRACKER = "presets/weights/tracker_cpu.json"
