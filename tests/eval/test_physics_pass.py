@@ -90,6 +90,24 @@ def test_summary_counts_surviving_hits_by_hand():
     assert doc["hits"][2]["fallen_phc"] and doc["ball_flight_error_mm"] == 0.0
 
 
+def test_player_view_reads_and_writes_its_own_player_only():
+    from lma_core.sim.backend_factory import make_backend
+    from lma_core.sim.scene import build_scene
+    from lma_core.sim.sport import load_sport
+
+    backend = make_backend(build_scene(load_sport("table_tennis"), 2, players="humanoid", with_ball=False), 1)
+    view, pl = pp.PlayerView(backend, 1), backend.index.players
+    before = backend.state().qpos.clone()
+    q = before[:, pl[1].qpos].clone()
+    q[:, 0] += 0.5  # player 1's pelvis half a metre along x
+    view.write_state(torch.zeros(1, dtype=torch.long), q, torch.zeros(1, 75, dtype=torch.float64))
+    after = backend.state()
+    assert torch.equal(after.qpos[:, pl[0].qpos], before[:, pl[0].qpos])
+    assert float(after.qpos[0, pl[1].qpos][0] - before[0, pl[1].qpos][0]) == pytest.approx(0.5)
+    assert torch.equal(view.state().body_pos[:, 0], after.body_pos[:, 1]) and view.state().body_pos.shape[1] == 1
+    backend.close()
+
+
 # --- the shipped tracker ------------------------------------------------------------------
 
 @pytest.fixture(scope="module")
