@@ -46,6 +46,8 @@ class Court:
     """Quadratic drag constant k (1/m): acceleration ``-k |v| v``; 0 = no air resistance."""
     restitution: float = 0.8
     """Vertical restitution of a ball bounce on the surface (used only by the drag integrator)."""
+    tangential_restitution: float = 1.0
+    """Horizontal speed kept through a bounce in that integrator (1 = a frictionless surface)."""
     control_dt: float = 1.0 / 30.0
     """Duration (s) of one control step (paper A.1: 30 Hz)."""
     step_dt: float = 0.0
@@ -128,8 +130,11 @@ def simulate(court: Court, pos: Tensor, vel: Tensor, horizon_s: float, steps: in
             hit = (p_new[..., 2] < court.land_z) & (v_new[..., 2] < 0)
             z = torch.where(hit, 2 * court.land_z - p_new[..., 2], p_new[..., 2])
             vz = torch.where(hit, -court.restitution * v_new[..., 2], v_new[..., 2])
+            vxy = v_new[..., :2]
+            if court.tangential_restitution != 1.0:
+                vxy = torch.where(hit.unsqueeze(-1), court.tangential_restitution * vxy, vxy)
             p_new = torch.cat([p_new[..., :2], z.unsqueeze(-1)], dim=-1)
-            v_new = torch.cat([v_new[..., :2], vz.unsqueeze(-1)], dim=-1)
+            v_new = torch.cat([vxy, vz.unsqueeze(-1)], dim=-1)
         p, v = p_new, v_new
         ps.append(p)
         vs.append(v)
@@ -188,16 +193,18 @@ def predict_landing(court: Court, pos: Tensor, vel: Tensor, horizon_s: float = 3
 
 
 def predict_crossing(court: Court, pos: Tensor, vel: Tensor, x_plane: Tensor,
-                     horizon_s: float = 3.0, steps: int = 90) -> tuple[Tensor, Tensor]:
+                     horizon_s: float = 3.0, steps: int = 90, integrate: bool = False) -> tuple[Tensor, Tensor]:
     """Where the ball's predicted path crosses the plane ``x = x_plane``: ``(point (...,3), valid)``.
 
     ``valid`` is False where the ball moves away from the plane (or will not reach it within
-    ``horizon_s`` with drag). Without drag the lateral motion is linear, bounces included.
+    ``horizon_s`` when integrated). Without drag the lateral motion is linear, bounces included,
+    and the closed form's height ignores bounces; ``integrate`` runs :func:`simulate` anyway, for
+    a height (and a time) with the bounce in it.
     """
     dx = x_plane - pos[..., 0]
     vx = vel[..., 0]
     toward = (dx * vx) > 0
-    if court.drag == 0.0:
+    if court.drag == 0.0 and not integrate:
         t = torch.where(toward, dx / torch.where(vx.abs() > 1e-9, vx, torch.ones_like(vx)), torch.zeros_like(vx))
         y = pos[..., 1] + vel[..., 1] * t
         # height on the (bounce-free) parabola; informative only, p_self* uses the lateral part
@@ -208,6 +215,36 @@ def predict_crossing(court: Court, pos: Tensor, vel: Tensor, x_plane: Tensor,
     idx, frac, found = _first_crossing(ps[..., 0] * direction, x_plane * direction, 1.0)
     point = _interp(ps, idx, frac)
     return point, toward & found
+
+
+def predict_crossing_bounced(court: Court, pos: Tensor, vel: Tensor, x_plane: Tensor) -> tuple[Tensor, Tensor]:
+    """Closed form of :func:`predict_crossing` for a drag-free court with the first surface bounce
+    in it (vertical ``court.restitution``, horizontal ``court.tangential_restitution``): ``(point, valid)``.
+
+    The integrator needs a fine step to place a bounce (45 steps over 1.5 s put the crossing 10 cm
+    off, median); a parabola to the bounce and one after it are exact. ``valid`` is False where the
+    ball moves away from the plane or bounces a second time before it.
+    """
+    if court.drag != 0.0:
+        raise ValueError("predict_crossing_bounced is the drag-free closed form; integrate with predict_crossing")
+    g = court.gravity
+    dx = x_plane - pos[..., 0]
+    vx = vel[..., 0]
+    toward = (dx * vx) > 0
+    safe_vx = torch.where(vx.abs() > 1e-9, vx, torch.ones_like(vx))
+    vz = vel[..., 2] - court.vz_lag
+    h = (pos[..., 2] - court.land_z).clamp_min(0.0)
+    t_b = (vz + torch.sqrt(vz * vz + 2 * g * h)) / g  # first touch of the surface plane
+    t_x = torch.where(toward, dx / safe_vx, torch.zeros_like(vx))
+    before = t_x <= t_b
+    k = court.tangential_restitution
+    x_b = pos[..., 0] + vx * t_b
+    y_b = pos[..., 1] + vel[..., 1] * t_b
+    vz_b = -court.restitution * (vz - g * t_b)
+    t2 = ((x_plane - x_b) / (k * safe_vx)).clamp_min(0.0)
+    y = torch.where(before, pos[..., 1] + vel[..., 1] * t_x, y_b + k * vel[..., 1] * t2)
+    z = torch.where(before, pos[..., 2] + vz * t_x - 0.5 * g * t_x * t_x, court.land_z + vz_b * t2 - 0.5 * g * t2 * t2)
+    return torch.stack([x_plane.expand_as(y).to(y.dtype), y, z], dim=-1), toward & (z >= court.land_z)
 
 
 # --------------------------------------------------------------------------- targets
@@ -365,6 +402,6 @@ def in_half(court: Court, point: Tensor, player: Tensor, margin: float = 0.0) ->
 
 __all__ = [
     "Court", "court_from_preset", "side_sign", "mirror", "uniform", "simulate", "landing_time",
-    "predict_landing", "predict_crossing", "self_target", "home_target", "sample_ball_target",
+    "predict_landing", "predict_crossing", "predict_crossing_bounced", "self_target", "home_target", "sample_ball_target",
     "aim", "flattest_landing_x", "sample_launch", "in_half",
 ]

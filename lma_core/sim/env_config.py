@@ -193,6 +193,27 @@ class ReturnShaping:
     """Weight of the landing bonus (times the stay term, per step after the landing)."""
     count_returns: bool = True
     """Add N_o (balls returned so far) to the post-hit constant, as Eq. 5 and SMPLOlympics do."""
+    intercept_weight: float = 0.0
+    """Before the hit: weight w of ``w exp(-intercept_k d_bp^2)``, added to the approach term; d_bp
+    is the racket's distance from where the ball's predicted path (bounce included) crosses the
+    racket's own x plane. Why: ``exp(-k d_br^2)`` pays for being near the ball *now*, which a fast
+    ball makes a one- or two-step window; measured on the latent table-tennis policy, aimed balls
+    passed its racket 0.25-0.3 m off (median) and it returned 2 % of them after 6M steps with
+    flat curves. d_bp is defined during the whole flight. 0 = off (Eq. 5/6's structure)."""
+    intercept_k: float = 10.0
+    """k of the intercept term: exp(-k d_bp^2) is 0.41 at 0.3 m and 0.9 at 0.1 m."""
+    intercept_restitution: float = 0.87
+    """Vertical restitution of the surface bounce in the intercept term's flight prediction
+    (the latent ball world's table bounce measured 0.84-0.92 at 2.4-3.5 m/s)."""
+    intercept_tangential: float = 0.6
+    """Horizontal speed kept through that bounce (the ball worlds' hollow-sphere rolling limit,
+    3/5, measured 0.60-0.61 on the latent tier's table)."""
+    intercept_horizon_s: float = 2.5
+    """With air drag only (a drag-free court has a closed form, ``ball.predict_crossing_bounced``):
+    how far ahead (s) the intercept term integrates the flight (a tennis ball crosses in ~1.5 s)."""
+    intercept_steps: int = 500
+    """Integration steps over that horizon; a coarse step misplaces the bounce (45 steps over
+    1.5 s: 10 cm median error at a table-tennis racket's plane)."""
 
 
 @dataclass(frozen=True, kw_only=True)

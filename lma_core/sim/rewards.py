@@ -68,7 +68,7 @@ def tennis_reward(n_c: Tensor, n_l: Tensor, d_br: Tensor, d_st: Tensor, d_lt: Te
 
 
 def return_reward(sh: ReturnShaping, *, n_c: Tensor, n_l: Tensor, n_o: Tensor, d_br: Tensor, d_st: Tensor,
-                  d_lt: Tensor, n_z: Tensor, valid: Tensor) -> Tensor:
+                  d_lt: Tensor, n_z: Tensor, valid: Tensor, d_bp: Tensor | None = None) -> Tensor:
     """The "return" r_g: Eq. 5's structure, paid only for shots that can become returns.
 
     Measured on the shipped table-tennis policy trained on Eq. 5: only 12 % of its racket contacts
@@ -79,12 +79,14 @@ def return_reward(sh: ReturnShaping, *, n_c: Tensor, n_l: Tensor, n_o: Tensor, d
     (SMPLOlympics' conditions, :meth:`SportVecEnv._shot_valid`)::
 
         r = I(N_c = 0) exp(-k_br d_br^2 - k_st d_st^2 - k_nz n_z)                 approach
+          + I(N_c = 0) w_bp exp(-k_bp d_bp^2)                                      on the ball's path
           + I(N_c > 0) valid stay (c_post + w exp(-d_lt / lambda) + N_o)          a live shot
           + I(N_c > 0) valid I(N_l > 0) I(d_lt < r_bonus) bonus stay               landed on target
           + I(N_c > 0) (1 - valid) invalid_penalty                                 a wasted touch
 
     At most one legal far-side bounce is implied: a second landing ends the ball (the rules).
-    Every argument is ``(N,P)``; ``valid`` is bool.
+    Every argument is ``(N,P)``; ``valid`` is bool. ``d_bp`` (racket to the ball's predicted
+    crossing of the racket's x plane) is needed only with ``intercept_weight > 0``.
     """
     f = d_br.dtype
     before = (n_c == 0).to(f)
@@ -92,13 +94,18 @@ def return_reward(sh: ReturnShaping, *, n_c: Tensor, n_l: Tensor, n_o: Tensor, d
     ok = valid.to(f) * (n_c <= sh.max_contacts).to(f)
     stay = torch.exp(-sh.stay_k * d_st ** 2)
     approach = torch.exp(-sh.approach_k_br * d_br ** 2 - sh.approach_k_st * d_st ** 2 - sh.approach_k_nz * n_z)
+    if sh.intercept_weight > 0.0:
+        if d_bp is None:
+            raise ValueError("intercept_weight > 0 needs d_bp, the racket's distance from the ball's predicted path")
+        approach = approach + sh.intercept_weight * torch.exp(-sh.intercept_k * d_bp ** 2)
     live = sh.post_constant + sh.landing_weight * torch.exp(-d_lt / sh.landing_scale) + (n_o.to(f) if sh.count_returns else 0.0)
     on_target = (n_l > 0).to(f) * (d_lt < sh.bonus_radius).to(f) * sh.bonus
     return before * approach + after * ok * stay * (live + on_target) + after * (1.0 - ok) * sh.invalid_penalty
 
 
 def task_reward(cfg: RewardConfig, *, n_c: Tensor, n_l: Tensor, n_o: Tensor, d_br: Tensor, d_st: Tensor,
-                d_lt: Tensor, n_z: Tensor, z_b: Tensor, valid: Tensor | None = None) -> Tensor:
+                d_lt: Tensor, n_z: Tensor, z_b: Tensor, valid: Tensor | None = None,
+                d_bp: Tensor | None = None) -> Tensor:
     """r_g of the configured formula (Eq. 5, Eq. 6 or "return"); every argument ``(N,P)``.
 
     ``valid`` (the shot conditions of :func:`return_reward`) is needed by "return" only."""
@@ -108,7 +115,8 @@ def task_reward(cfg: RewardConfig, *, n_c: Tensor, n_l: Tensor, n_o: Tensor, d_b
         return tennis_reward(n_c, n_l, d_br, d_st, d_lt, z_b)
     if valid is None:
         raise ValueError('the "return" reward needs the shot-validity mask')
-    return return_reward(cfg.shaping, n_c=n_c, n_l=n_l, n_o=n_o, d_br=d_br, d_st=d_st, d_lt=d_lt, n_z=n_z, valid=valid)
+    return return_reward(cfg.shaping, n_c=n_c, n_l=n_l, n_o=n_o, d_br=d_br, d_st=d_st, d_lt=d_lt, n_z=n_z, valid=valid,
+                         d_bp=d_bp)
 
 
 def match_reward(cfg: RewardConfig, winner: Tensor, num_players: int) -> Tensor:

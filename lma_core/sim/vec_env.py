@@ -37,6 +37,8 @@ and their s_g/s_mi are seen from a fixed frame at their start position facing th
 
 from __future__ import annotations
 
+import dataclasses
+
 from typing import Any, Literal
 
 import torch
@@ -45,7 +47,7 @@ from torch import Tensor
 from lma_core.errors import ConfigError
 from lma_core.sim.backend import PhysicsBackend, WorldState
 from lma_core.sim.ball import (
-    court_from_preset, home_target, predict_landing, sample_ball_target, sample_launch, self_target,
+    court_from_preset, home_target, predict_crossing, predict_crossing_bounced, predict_landing, sample_ball_target, sample_launch, self_target,
 )
 from lma_core.sim.constants import BODY_NAMES
 from lma_core.sim.events import MACHINE, REASONS, Rally
@@ -101,6 +103,10 @@ class SportVecEnv:
         self.kinematic = bool(ix.kinematic) and not self.body_driven
         self.court = court_from_preset(self.preset)
         self.ep, self.launch_cfg, self.reward_cfg = self.preset.episode, self.preset.launch, self.preset.reward
+        sh = self.reward_cfg.shaping
+        self._intercept_court = (dataclasses.replace(self.court, restitution=sh.intercept_restitution,
+                                                     tangential_restitution=sh.intercept_tangential)
+                                 if self.reward_cfg.formula == "return" and sh.intercept_weight > 0 else None)
         self.style_reward = style_reward
         self.dt = float(ix.control_dt)
         self.gen = torch.Generator(device=self.device).manual_seed(seed)
@@ -278,6 +284,22 @@ class SportVecEnv:
             s_mi = torch.zeros(n, p, 6 * self.history.length, device=self.device)
         return {"s_t": s_t, "s_g": s_g, "s_mi": s_mi}
 
+    def _path_distance(self, s: dict[str, Tensor], d_br: Tensor) -> Tensor:
+        """d_bp ``(N,P)``: each racket's distance from where the ball's predicted flight (bounces
+        included, ``ReturnShaping.intercept_*``'s bounce) crosses that racket's x plane; d_br where
+        the ball flies away from the plane or will not reach it within the prediction horizon."""
+        n, p = self.num_worlds, self.num_players
+        racket = s["racket_pos"]
+        pos = s["ball_pos"].unsqueeze(1).expand(n, p, 3)
+        vel = s["ball_vel"].unsqueeze(1).expand(n, p, 3)
+        sh, court = self.reward_cfg.shaping, self._intercept_court
+        if court.drag == 0.0:
+            cross, ok = predict_crossing_bounced(court, pos, vel, racket[..., 0])
+        else:
+            cross, ok = predict_crossing(court, pos, vel, racket[..., 0], horizon_s=sh.intercept_horizon_s,
+                                         steps=sh.intercept_steps, integrate=True)
+        return torch.where(ok, (cross - racket).norm(dim=-1), d_br)
+
     def _reward(self, s: dict[str, Tensor]) -> tuple[Tensor, dict[str, Tensor]]:
         rally, n, p = self.rally, self.num_worlds, self.num_players
         ball = s["ball_pos"].unsqueeze(1)
@@ -290,9 +312,12 @@ class SportVecEnv:
         n_z = racket_normal_z(s["racket_quat"])
         z_b = s["ball_pos"][:, 2:3].expand(n, p)
         valid = self._shot_valid(s) if self.reward_cfg.formula == "return" else None
+        d_bp = self._path_distance(s, d_br) if self._intercept_court is not None else None
         r_g = task_reward(self.reward_cfg, n_c=rally.n_c, n_l=rally.n_l, n_o=rally.n_o, d_br=d_br, d_st=d_st,
-                          d_lt=d_lt, n_z=n_z, z_b=z_b, valid=valid)
+                          d_lt=d_lt, n_z=n_z, z_b=z_b, valid=valid, d_bp=d_bp)
         terms = {"task": r_g, "d_br": d_br, "d_st": d_st, "d_lt": d_lt, "n_z": n_z}
+        if d_bp is not None:
+            terms["d_bp"] = d_bp
         r_style = None
         if self.style_reward is not None:
             r_style = self.style_reward(state=self.backend.state(), obs=self._observe(s))

@@ -218,3 +218,29 @@ def test_predictions_follow_the_simulators_semi_implicit_euler():
     target = torch.tensor([-0.9, 0.2], dtype=torch.float64)
     v0 = aim(court, pos, target, torch.tensor(4.0, dtype=torch.float64))
     assert (predict_landing(court, pos, v0)[:2] - target).norm() < 1e-9
+
+
+def test_bounced_crossing_closed_form_matches_a_fine_integration():
+    import dataclasses
+
+    from lma_core.sim.ball import predict_crossing_bounced
+
+    court = dataclasses.replace(TT, restitution=0.87, tangential_restitution=0.6)
+    g = torch.Generator().manual_seed(0)
+    n = 500
+    pos = torch.stack([torch.rand(n, generator=g) + 0.3, torch.rand(n, generator=g) * 1.2 - 0.6,
+                       torch.rand(n, generator=g) * 0.5 + 0.9], -1).double()
+    vel = torch.stack([-(torch.rand(n, generator=g) * 1.5 + 3.5), torch.rand(n, generator=g) - 0.5,
+                       torch.rand(n, generator=g) * 2 - 1], -1).double()
+    x = torch.full((n,), -1.7, dtype=torch.float64)
+    a, ok_a = predict_crossing_bounced(court, pos, vel, x)
+    b, ok_b = predict_crossing(court, pos, vel, x, horizon_s=1.5, steps=20000, integrate=True)
+    ok = ok_a & ok_b
+    assert ok.sum() > 150  # the rest fly away or bounce twice before the plane (both say so)
+    assert not (ok_a & ~ok_b).any()  # the integration finds every crossing the closed form does
+    assert (a - b)[ok].norm(dim=-1).max() < 2e-3  # within 2 mm of the integrated flight, bounce included
+    # the bounce slows the ball: it crosses later, so lower than a frictionless bounce would put it
+    free, _ = predict_crossing_bounced(dataclasses.replace(court, tangential_restitution=1.0), pos, vel, x)
+    assert not torch.allclose(free[ok], a[ok])
+    with pytest.raises(ValueError, match="drag-free"):
+        predict_crossing_bounced(dataclasses.replace(court, drag=0.1), pos, vel, x)

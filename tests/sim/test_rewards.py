@@ -198,3 +198,41 @@ def test_a_rim_touch_is_not_a_solid_face_contact():
     s["ball_vel"] = torch.tensor([[3.0, 0.0, 0.0], [0.3, 0.0, 3.0]])
     env._note_hits(torch.tensor([[True], [True]]), s)
     assert env.shot_solid[:, 0].tolist() == [True, False]
+
+
+def test_intercept_term_pays_before_the_hit_only_and_needs_d_bp():
+    sh = ReturnShaping(intercept_weight=1.0, intercept_k=10.0)
+    n_c, zero = torch.tensor([0, 0, 1]), torch.tensor([0, 0, 0])
+    args = dict(n_c=n_c, n_l=zero, n_o=zero, d_br=t(2.0, 2.0, 9.0), d_st=t(0.0, 0.0, 0.0), d_lt=t(0.0, 0.0, 0.0),
+                n_z=t(0.0, 0.0, 0.0), valid=torch.tensor([True, True, True]))
+    r = return_reward(sh, **args, d_bp=t(0.0, 0.3, 0.0))
+    off = return_reward(ReturnShaping(), **args)
+    # before the hit: exp(-4 * 4) + exp(-10 d_bp^2); after it the post-hit terms are untouched
+    torch.testing.assert_close(r - off, t(1.0, math.exp(-0.9), 0.0), atol=1e-9, rtol=0)
+    with pytest.raises(ValueError, match="d_bp"):
+        return_reward(sh, **args)
+
+
+def test_intercept_distance_in_the_env_follows_the_balls_predicted_path():
+    """A still racket on the path of a machine ball: d_bp falls to ~0 as the ball comes; beside it, it stays 0.3 m."""
+    from lma_core.sim.ball import predict_crossing_bounced
+    from lma_core.sim.sport import load_sport
+    from lma_core.sim.vec_env import SportVecEnv
+
+    pre = load_sport("table_tennis", ["reward.shaping.intercept_weight=1.0"])
+    env = SportVecEnv(pre, 2, 1, mode="task", players="kinematic_racket", seed=0, num_threads=1)
+    env.reset()
+    s = env._state
+    court = env._intercept_court
+    assert court.tangential_restitution == pytest.approx(0.6)
+    x_plane = torch.full((2, 1), -1.4)  # where the tossed first ball is met (it bounces again before -1.8)
+    pos, vel = s["ball_pos"].unsqueeze(1).expand(2, 1, 3), s["ball_vel"].unsqueeze(1).expand(2, 1, 3)
+    cross, ok = predict_crossing_bounced(court, pos, vel, x_plane)
+    assert ok.all()
+    racket = cross.clone()
+    racket[1, 0, 1] += 0.3  # world 1: 0.3 m to the side of the path
+    s = dict(s, racket_pos=racket)
+    d_bp = env._path_distance(s, torch.full((2, 1), 9.0))
+    torch.testing.assert_close(d_bp[:, 0], torch.tensor([0.0, 0.3]), atol=1e-5, rtol=0)
+    away = dict(s, ball_vel=-s["ball_vel"])  # flying away from the plane: falls back to d_br
+    torch.testing.assert_close(env._path_distance(away, torch.full((2, 1), 9.0)), torch.full((2, 1), 9.0))
