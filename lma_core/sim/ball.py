@@ -45,9 +45,10 @@ class Court:
     drag: float = 0.0
     """Quadratic drag constant k (1/m): acceleration ``-k |v| v``; 0 = no air resistance."""
     restitution: float = 0.8
-    """Vertical restitution of a ball bounce on the surface (used only by the drag integrator)."""
+    """Vertical restitution of a ball bounce on the surface (the drag integrator and
+    :func:`predict_crossing_bounced`)."""
     tangential_restitution: float = 1.0
-    """Horizontal speed kept through a bounce in that integrator (1 = a frictionless surface)."""
+    """Horizontal speed kept through such a bounce (1 = a frictionless surface)."""
     control_dt: float = 1.0 / 30.0
     """Duration (s) of one control step (paper A.1: 30 Hz)."""
     step_dt: float = 0.0
@@ -193,18 +194,17 @@ def predict_landing(court: Court, pos: Tensor, vel: Tensor, horizon_s: float = 3
 
 
 def predict_crossing(court: Court, pos: Tensor, vel: Tensor, x_plane: Tensor,
-                     horizon_s: float = 3.0, steps: int = 90, integrate: bool = False) -> tuple[Tensor, Tensor]:
+                     horizon_s: float = 3.0, steps: int = 90) -> tuple[Tensor, Tensor]:
     """Where the ball's predicted path crosses the plane ``x = x_plane``: ``(point (...,3), valid)``.
 
     ``valid`` is False where the ball moves away from the plane (or will not reach it within
-    ``horizon_s`` when integrated). Without drag the lateral motion is linear, bounces included,
-    and the closed form's height ignores bounces; ``integrate`` runs :func:`simulate` anyway, for
-    a height (and a time) with the bounce in it.
+    ``horizon_s`` with drag). Without drag the lateral motion is linear, bounces included, and the
+    height ignores bounces (:func:`predict_crossing_bounced` has them).
     """
     dx = x_plane - pos[..., 0]
     vx = vel[..., 0]
     toward = (dx * vx) > 0
-    if court.drag == 0.0 and not integrate:
+    if court.drag == 0.0:
         t = torch.where(toward, dx / torch.where(vx.abs() > 1e-9, vx, torch.ones_like(vx)), torch.zeros_like(vx))
         y = pos[..., 1] + vel[..., 1] * t
         # height on the (bounce-free) parabola; informative only, p_self* uses the lateral part
@@ -354,8 +354,8 @@ def sample_launch(court: Court, cfg: LaunchConfig, receiver: Tensor, first: Tens
 
     ``first (N,)`` selects the episode's first ball (``cfg.first``: a "toss" from above the net,
     for a ``first_toss_share`` of the episodes, or an "aimed" ball). Aimed balls start in the
-    far-side box, fly at ``cfg.speed`` along x and land at a random point of the receiver's half between the flattest net-clearing landing and
-    ``land_end_margin`` inside the end line (paper A.1, SMPLOlympics); a ``return_share`` of them
+    far-side box, fly at ``cfg.speed`` along x and land at a random point of the receiver's half
+    between the flattest net-clearing landing and ``land_end_margin`` inside the end line (paper A.1, SMPLOlympics); a ``return_share`` of them
     fly like an opponent's return instead (``LaunchConfig.return_*``). Samples are drawn for every
     world (so the random stream does not depend on which worlds launch) and mixed by ``first``.
     """

@@ -208,12 +208,6 @@ class ReturnShaping:
     intercept_tangential: float = 0.6
     """Horizontal speed kept through that bounce (the ball worlds' hollow-sphere rolling limit,
     3/5, measured 0.60-0.61 on the latent tier's table)."""
-    intercept_horizon_s: float = 2.5
-    """With air drag only (a drag-free court has a closed form, ``ball.predict_crossing_bounced``):
-    how far ahead (s) the intercept term integrates the flight (a tennis ball crosses in ~1.5 s)."""
-    intercept_steps: int = 500
-    """Integration steps over that horizon; a coarse step misplaces the bounce (45 steps over
-    1.5 s: 10 cm median error at a table-tennis racket's plane)."""
 
 
 @dataclass(frozen=True, kw_only=True)

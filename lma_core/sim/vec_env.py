@@ -47,7 +47,7 @@ from torch import Tensor
 from lma_core.errors import ConfigError
 from lma_core.sim.backend import PhysicsBackend, WorldState
 from lma_core.sim.ball import (
-    court_from_preset, home_target, predict_crossing, predict_crossing_bounced, predict_landing, sample_ball_target, sample_launch, self_target,
+    court_from_preset, home_target, predict_crossing_bounced, predict_landing, sample_ball_target, sample_launch, self_target,
 )
 from lma_core.sim.constants import BODY_NAMES
 from lma_core.sim.events import MACHINE, REASONS, Rally
@@ -107,6 +107,9 @@ class SportVecEnv:
         self._intercept_court = (dataclasses.replace(self.court, restitution=sh.intercept_restitution,
                                                      tangential_restitution=sh.intercept_tangential)
                                  if self.reward_cfg.formula == "return" and sh.intercept_weight > 0 else None)
+        if self._intercept_court is not None and self.court.drag != 0.0:
+            raise ConfigError("SportVecEnv", "reward.shaping.intercept_weight",
+                              "the intercept term predicts a drag-free flight; the ball's drag_coefficient must be 0")
         self.style_reward = style_reward
         self.dt = float(ix.control_dt)
         self.gen = torch.Generator(device=self.device).manual_seed(seed)
@@ -292,12 +295,7 @@ class SportVecEnv:
         racket = s["racket_pos"]
         pos = s["ball_pos"].unsqueeze(1).expand(n, p, 3)
         vel = s["ball_vel"].unsqueeze(1).expand(n, p, 3)
-        sh, court = self.reward_cfg.shaping, self._intercept_court
-        if court.drag == 0.0:
-            cross, ok = predict_crossing_bounced(court, pos, vel, racket[..., 0])
-        else:
-            cross, ok = predict_crossing(court, pos, vel, racket[..., 0], horizon_s=sh.intercept_horizon_s,
-                                         steps=sh.intercept_steps, integrate=True)
+        cross, ok = predict_crossing_bounced(self._intercept_court, pos, vel, racket[..., 0])
         return torch.where(ok, (cross - racket).norm(dim=-1), d_br)
 
     def _reward(self, s: dict[str, Tensor]) -> tuple[Tensor, dict[str, Tensor]]:

@@ -234,7 +234,13 @@ def test_bounced_crossing_closed_form_matches_a_fine_integration():
                        torch.rand(n, generator=g) * 2 - 1], -1).double()
     x = torch.full((n,), -1.7, dtype=torch.float64)
     a, ok_a = predict_crossing_bounced(court, pos, vel, x)
-    b, ok_b = predict_crossing(court, pos, vel, x, horizon_s=1.5, steps=20000, integrate=True)
+    # reference: the bounce-aware integrator at a fine step, crossing interpolated between samples
+    ps, _ = simulate(court, pos, vel, 1.5, 20000, bounce=True)
+    after = ps[..., 0] <= x  # the balls fly toward -x
+    ok_b = after.any(dim=0)
+    i = torch.argmax(after.to(torch.int8), dim=0).clamp_min(1)
+    p0, p1 = ps[i - 1, torch.arange(n)], ps[i, torch.arange(n)]
+    b = p0 + (p1 - p0) * ((x - p0[:, 0]) / (p1[:, 0] - p0[:, 0])).unsqueeze(-1)
     ok = ok_a & ok_b
     assert ok.sum() > 150  # the rest fly away or bounce twice before the plane (both say so)
     assert not (ok_a & ~ok_b).any()  # the integration finds every crossing the closed form does

@@ -236,3 +236,13 @@ def test_intercept_distance_in_the_env_follows_the_balls_predicted_path():
     torch.testing.assert_close(d_bp[:, 0], torch.tensor([0.0, 0.3]), atol=1e-5, rtol=0)
     away = dict(s, ball_vel=-s["ball_vel"])  # flying away from the plane: falls back to d_br
     torch.testing.assert_close(env._path_distance(away, torch.full((2, 1), 9.0)), torch.full((2, 1), 9.0))
+
+
+def test_intercept_term_refuses_a_court_with_air_drag():
+    from lma_core.errors import ConfigError
+    from lma_core.sim.sport import load_sport
+    from lma_core.sim.vec_env import SportVecEnv
+
+    pre = load_sport("table_tennis", ["reward.shaping.intercept_weight=1.0", "scene.ball.drag_coefficient=0.45"])
+    with pytest.raises(ConfigError, match="drag"):
+        SportVecEnv(pre, 1, 1, mode="task", players="kinematic_racket", seed=0, num_threads=1)
