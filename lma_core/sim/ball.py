@@ -349,7 +349,7 @@ def flattest_landing_x(court: Court, origin: Tensor, speed_x: Tensor, clearance:
 
 
 def sample_launch(court: Court, cfg: LaunchConfig, receiver: Tensor, first: Tensor,
-                  gen: torch.Generator) -> tuple[Tensor, Tensor]:
+                  gen: torch.Generator, with_away: bool = False) -> tuple[Tensor, ...]:
     """A batch of machine launches toward ``receiver (N,)``: positions and velocities ``(N,3)``.
 
     ``first (N,)`` selects the episode's first ball (``cfg.first``: a "toss" from above the net,
@@ -358,6 +358,8 @@ def sample_launch(court: Court, cfg: LaunchConfig, receiver: Tensor, first: Tens
     between the flattest net-clearing landing and ``land_end_margin`` inside the end line (paper A.1, SMPLOlympics); a ``return_share`` of them
     fly like an opponent's return instead (``LaunchConfig.return_*``). Samples are drawn for every
     world (so the random stream does not depend on which worlds launch) and mixed by ``first``.
+    With ``with_away`` a third tensor ``(N,)`` says which first balls are tossed away from the
+    receiver (``first_away_share``: the ball flies into the other half; the caller owns the rules).
     """
     n = receiver.shape[0]
     dev = receiver.device
@@ -381,15 +383,22 @@ def sample_launch(court: Court, cfg: LaunchConfig, receiver: Tensor, first: Tens
         land_y = torch.where(like_return, r_land_y, land_y)
     vel = aim(court, origin, torch.stack([land_x, land_y], dim=-1), speed)
 
+    away = torch.zeros_like(first)
     if cfg.first == "toss":
         t_origin = uniform(cfg.first_origin_lo, cfg.first_origin_hi, (n,), gen, dev)
         t_vel = torch.stack([-uniform(*cfg.first_speed, (n,), gen, dev),
                              uniform(*cfg.first_vy, (n,), gen, dev),
                              uniform(*cfg.first_vz, (n,), gen, dev)], dim=-1)
         if cfg.first_toss_share < 1.0:
-            first = first & (torch.rand(n, generator=gen, device=dev) < cfg.first_toss_share)
-        origin = torch.where(first.unsqueeze(-1), t_origin, origin)
+            u = torch.rand(n, generator=gen, device=dev)
+            if cfg.first_away_share > 0.0:
+                away = first & (u >= cfg.first_toss_share) & (u < cfg.first_toss_share + cfg.first_away_share)
+            first = first & (u < cfg.first_toss_share)
+        origin = torch.where((first | away).unsqueeze(-1), t_origin, origin)
         vel = torch.where(first.unsqueeze(-1), t_vel, vel)
+        vel = torch.where(away.unsqueeze(-1), t_vel * torch.tensor([-1.0, 1.0, 1.0], device=dev), vel)
+    if with_away:
+        return mirror(origin, receiver), mirror(vel, receiver), away
     return mirror(origin, receiver), mirror(vel, receiver)
 
 

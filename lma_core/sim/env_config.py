@@ -31,6 +31,16 @@ class LaunchConfig:
     with an aimed ball. A task episode ends at the first miss, so with every first ball tossed a
     policy that returns the toss and nothing else scores a return rate of 0.5 (measured on the
     latent table-tennis policy: 2.0 balls per episode, the toss returned, every aimed ball missed)."""
+    first_away_share: float = 0.0
+    """Task mode, with ``first = "toss"``: the share of episodes that open with the toss flying
+    *away* from the player, into the machine's half (the toss mirrored); the machine plays the
+    first real ball ``EpisodeConfig.relaunch_delay_s`` after it bounced there. This is a receiver's
+    wait while the opponent serves, which the task stage otherwise never shows: measured in a
+    rally of the 60M-step table-tennis policy, the waiting receiver walked 1.2 m off its place
+    during the serve and missed the return. Touching that ball is a fault (``wrong_player``); it
+    is not one of the counted balls. Drawn from the same uniform as ``first_toss_share`` (toss if
+    u < first_toss_share, away if u < first_toss_share + first_away_share), so 0 keeps the random
+    stream unchanged. Two-player modes ignore it (their points open with the serve)."""
     first_origin_lo: Vec3 = (0.0, 0.0, 1.4)
     """Lower corner of the box the tossed first ball starts in."""
     first_origin_hi: Vec3 = (0.0, 0.0, 1.4)
@@ -84,6 +94,8 @@ class LaunchConfig:
             raise ValueError("speed: launch speeds toward the receiver must be positive")
         if not 0.0 <= self.first_toss_share <= 1.0:
             raise ValueError(f"first_toss_share: {self.first_toss_share} is not a share in [0, 1]")
+        if not 0.0 <= self.first_away_share <= 1.0 - self.first_toss_share + 1e-9:
+            raise ValueError(f"first_away_share: {self.first_away_share} is not a share in [0, 1 - first_toss_share]")
         if not 0.0 <= self.return_share <= 1.0:
             raise ValueError(f"return_share: {self.return_share} is not a share in [0, 1]")
         if self.return_speed[0] <= 0:

@@ -145,6 +145,14 @@ class Rally:
         self.reason = torch.where(w, 0, self.reason)
         self.relaunch = self.relaunch & ~w
 
+    def fly_away(self, worlds: Tensor) -> None:
+        """Task mode: the ball just launched in the masked worlds flies into the machine's half
+        (``LaunchConfig.first_away_share``); the machine receives it, so it relaunches once the
+        ball bounced there and touching it is the player's fault."""
+        if self.p != 1:
+            raise ValueError("a ball tossed away from the player exists in one-player task mode only")
+        self.target_side = torch.where(worlds, 1, self.target_side)
+
     # ------------------------------------------------------------------ helpers
 
     def receiver(self) -> Tensor:

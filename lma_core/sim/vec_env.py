@@ -103,6 +103,8 @@ class SportVecEnv:
         self.kinematic = bool(ix.kinematic) and not self.body_driven
         self.court = court_from_preset(self.preset)
         self.ep, self.launch_cfg, self.reward_cfg = self.preset.episode, self.preset.launch, self.preset.reward
+        if mode != "task" and self.launch_cfg.first_away_share > 0.0:  # two-player points open with the serve
+            self.launch_cfg = dataclasses.replace(self.launch_cfg, first_away_share=0.0)
         sh = self.reward_cfg.shaping
         self._intercept_court = (dataclasses.replace(self.court, restitution=sh.intercept_restitution,
                                                      tangential_restitution=sh.intercept_tangential)
@@ -355,7 +357,8 @@ class SportVecEnv:
 
     def _launch(self, worlds: Tensor, receiver: Tensor, first: bool) -> None:
         """Machine ball toward ``receiver (N,)`` in the masked worlds; the receiver gets a new p_ball*."""
-        pos, vel = sample_launch(self.court, self.launch_cfg, receiver, torch.full_like(worlds, first), self.gen)
+        pos, vel, away = sample_launch(self.court, self.launch_cfg, receiver, torch.full_like(worlds, first), self.gen,
+                                       with_away=True)
         ids = worlds.nonzero().squeeze(-1)
         st = self.backend.state()
         qpos = st.qpos[ids.to(st.qpos.device)].clone()
@@ -365,6 +368,8 @@ class SportVecEnv:
         qvel[:, bv] = torch.cat([vel[ids], torch.zeros(len(ids), 3)], -1).to(qvel)
         self.backend.write_state(ids, qpos, qvel)
         self.rally.new_ball(worlds, receiver)
+        if bool(away.any()):
+            self.rally.fly_away(worlds & away)
         self._next_ball_target((self.players == receiver.unsqueeze(-1)) & worlds.unsqueeze(-1))
         self._read(self.backend.state())
 

@@ -18,6 +18,7 @@ what the shared runner drives; it also dumps weight snapshots every ``snapshot_e
 
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -31,7 +32,8 @@ from lma_core.train import checkpoint as ck
 from lma_core.train import runner
 from lma_core.train.config import PPOConfig, RunConfig
 from lma_core.train.interact_env import InteractEnv, evaluate_pair, make_interact_env, prior_tier
-from lma_core.train.methods import METHODS, InteractCritic, InteractPolicy, MethodName
+from lma_core.models.policy import RunningNorm
+from lma_core.train.methods import METHODS, InteractCritic, InteractPolicy, MethodName, WidenedTaskCritic
 from lma_core.train.placement import run_device
 from lma_core.train.ppo import PPO
 from lma_core.train.selfplay import SwapSchedule
@@ -116,6 +118,12 @@ class InteractConfig:
     """Adjustment scale in z' = z + eta * dz (paper 1e-4; A.5 sweeps 1e-8 ... 1)."""
     kl_weight: float = 0.5
     """w_KL of method vi, J - w_KL KL(pi_h' || pi_h)."""
+    critic_init: Literal["task", "fresh"] = "task"
+    """Each seat's critic: "task" starts as the task stage's critic, widened by s_mi with zero
+    weights (``methods.WidenedTaskCritic``; ``net.critic_hidden`` is then the task critic's), and
+    needs a task-policy file that kept it (``lma train export --keep-critic``); "fresh" a new
+    critic of ``net.critic_hidden``. Measured: with a fresh critic and 20 critic-only updates, the
+    60M-step table-tennis policy lost its returns in 100 updates even in its own task stage."""
     swap_every: int = 500
     """Updates between swaps of the learning seat (paper: 500)."""
     snapshot_every: int = 2000
@@ -155,6 +163,30 @@ def load_start_policy(path: str | Path):
     return policy, {**meta, "_path": str(p.with_suffix(".json"))}
 
 
+def load_task_critic(path: str | Path, task_arch: dict[str, Any]) -> tuple[torch.nn.Module, RunningNorm]:
+    """The task stage's critic MLP (on its normalised ``[s_t, s_g]``) and value normaliser from a
+    task-policy checkpoint; a clear error when the file was exported without them."""
+    from lma_core.models.mlp import MLP
+
+    tensors, _ = ck.load_checkpoint(path)
+    crit = {k[len("critic.net."):]: v for k, v in tensors.items() if k.startswith("critic.net.")}
+    vn = {k[len("value_norm."):]: v for k, v in tensors.items() if k.startswith("value_norm.")}
+    if not crit or not vn:
+        raise InputFileError(path, "holds no critic (critic.* and value_norm.* tensors), which critic_init = \"task\" "
+                                   "starts from: export the task run with `lma train export --keep-critic`, or set "
+                                   "critic_init = \"fresh\"")
+    mlp = MLP(int(task_arch["s_dim"]) + int(task_arch["g_dim"]), tuple(task_arch["critic_hidden"]), 1,
+              task_arch["activation"])
+    norm = RunningNorm(1, clip=0.0)
+    try:
+        mlp.load_state_dict(crit, strict=True)
+        norm.load_state_dict(vn, strict=True)
+    except RuntimeError as e:
+        raise InputFileError(path, f"its critic does not fit arch.critic_hidden {task_arch['critic_hidden']} "
+                                   f"({' '.join(str(e).split())[:200]})") from None
+    return mlp, norm
+
+
 class InteractTrainer:
     """Self-play PPO over two seats; the object ``runner.run`` drives."""
 
@@ -187,10 +219,17 @@ class InteractTrainer:
         self.env = InteractEnv(env, self.policies, learner=0, opponent_deterministic=cfg.env.opponent_deterministic)
         obs_dim, act_dim = self.env.obs_dim, self.env.act_dim
         self.ppos = []
+        task_critic = load_task_critic(self.task_meta["_path"], self.task_arch) if cfg.critic_init == "task" else None
         for pol in self.policies:
-            critic = InteractCritic(obs_dim, cfg.net.critic_hidden, cfg.net.activation, cfg.net.obs_clip)
+            if task_critic is None:
+                critic = InteractCritic(obs_dim, cfg.net.critic_hidden, cfg.net.activation, cfg.net.obs_clip)
+            else:
+                critic = WidenedTaskCritic(copy.deepcopy(task_critic[0]), base.obs_norm, self.dims["mi_dim"], cfg.net.obs_clip)
             aux = pol.kl_penalty(cfg.kl_weight) if METHODS[cfg.method].pi_h == "kl" else None
-            self.ppos.append(PPO(cfg.ppo, pol, critic, obs_dim, act_dim, device=self.device, aux_loss=aux))
+            ppo = PPO(cfg.ppo, pol, critic, obs_dim, act_dim, device=self.device, aux_loss=aux)
+            if task_critic is not None:
+                ppo.value_norm.load_state_dict(task_critic[1].state_dict())
+            self.ppos.append(ppo)
         self.obs = self.env.reset()
         self._eval_env = None
 
@@ -212,7 +251,7 @@ class InteractTrainer:
         ro, self.obs, m = ppo.collect(self.env, self.obs)
         m.update(ppo.update(ro))
         pol.update_norms(ro.obs)  # after the update: the rollout's log-probs were taken with the old statistics
-        ppo.critic.norm.update(ro.obs.reshape(-1, ro.obs.shape[-1]))
+        ppo.critic.update_norm(ro.obs.reshape(-1, ro.obs.shape[-1]))
         m.update({f"charts/{k}": v for k, v in self.env.summary().items()})
         m["charts/learner"] = float(seat)
         m["charts/phase"] = float(self.schedule.phase(self.updates - 1))
@@ -236,6 +275,7 @@ class InteractTrainer:
     def arch(self) -> dict[str, Any]:
         """What ``methods.rebuild_policy`` needs (per seat) plus what readers of the file want to know."""
         return {"method": self.cfg.method, "paper": METHODS[self.cfg.method].paper, "eta": self.cfg.eta,
+                "critic_init": self.cfg.critic_init,
                 "dims": self.dims, "net": self.net_arch, "log_std": self.log_std, "task_arch": self.task_arch,
                 "obs_dim": self.env.obs_dim, "act_dim": self.env.act_dim, "segments": self.policies[0].segments(),
                 "opp_history": self.cfg.env.opp_history, "sport": self.cfg.env.sport, "task": self.cfg.env.task,

@@ -236,15 +236,58 @@ class InteractPolicy(nn.Module):
 
 
 class InteractCritic(nn.Module):
-    """Value of a seat's raw ``[s_t, s_g, s_mi]`` (its own running normaliser)."""
+    """Value of a seat's raw ``[s_t, s_g, s_mi]`` from scratch (its own running normaliser)."""
 
     def __init__(self, obs_dim: int, hidden: tuple[int, ...], activation: str = "silu", obs_clip: float = 5.0):
         super().__init__()
         self.norm = RunningNorm(int(obs_dim), clip=obs_clip)
         self.net = MLP(int(obs_dim), hidden, 1, activation)
 
+    @torch.no_grad()
+    def update_norm(self, obs: torch.Tensor) -> None:
+        """Fold raw observations ``[..., obs_dim]`` into the normaliser."""
+        self.norm.update(obs)
+
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         return self.net(self.norm(obs)).squeeze(-1)
+
+
+class WidenedTaskCritic(nn.Module):
+    """Value of a seat's raw ``[s_t, s_g, s_mi]`` that starts as the task stage's critic.
+
+    Why: a fresh critic wrecks a trained policy before it learns to judge it. Measured by
+    continuing the 60M-step latent table-tennis task run itself (no second player) for 120
+    updates at lr 1e-4: with its own critic the training return rate stayed at 0.28-0.40; with a
+    fresh critic and 20 critic-only updates first (explained variance 0.70 then, 0.85 for the
+    trained one) it fell to 0.25 by update 50 and to 0.004 by 115; a fresh optimiser alone did
+    nothing. The interaction stage had both seats lose their rallies the same way.
+
+    The task critic's MLP (on ``[s_t, s_g]`` through the task stage's fixed observation
+    normaliser) gets its first layer widened by s_mi with zero weights, so at the start
+    ``V(s_t, s_g, s_mi)`` is exactly the task stage's ``V(s_t, s_g)``; s_mi has its own online
+    normaliser. The task stage's value normaliser comes along (``InteractTrainer``).
+    """
+
+    def __init__(self, task_mlp: MLP, task_norm: RunningNorm, mi_dim: int, obs_clip: float = 5.0):
+        super().__init__()
+        from lma_core.models.baselines import widen_input
+
+        self.task_dim, self.mi_dim = int(task_norm.dim), int(mi_dim)
+        self.task_norm = copy.deepcopy(task_norm)
+        self.norm = RunningNorm(self.mi_dim, clip=obs_clip)
+        self.net = widen_input(task_mlp, self.mi_dim)
+        first = self.net.body[0] if len(self.net.hidden) else self.net.out
+        with torch.no_grad():
+            first.weight[:, self.task_dim:] = 0.0
+
+    @torch.no_grad()
+    def update_norm(self, obs: torch.Tensor) -> None:
+        """Fold raw observations into the s_mi normaliser (the task columns' stay the task stage's)."""
+        self.norm.update(obs.reshape(-1, self.task_dim + self.mi_dim)[:, self.task_dim:])
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        task, mi = obs.split([self.task_dim, self.mi_dim], -1)
+        return self.net(torch.cat([self.task_norm(task), self.norm(mi)], -1)).squeeze(-1)
 
 
 def rebuild_policy(tensors: dict[str, torch.Tensor], arch: dict[str, Any]) -> InteractPolicy:

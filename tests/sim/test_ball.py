@@ -143,6 +143,32 @@ def test_first_toss_share_opens_the_other_episodes_with_aimed_balls():
         LaunchConfig(first_toss_share=-0.1)
 
 
+def test_first_away_share_tosses_the_opening_ball_into_the_other_half():
+    n = 4000
+    receiver = torch.zeros(n, dtype=torch.long)
+    cfg = LaunchConfig(first_toss_share=0.3, first_away_share=0.5)
+    pos, vel, away = sample_launch(TT, cfg, receiver, torch.ones(n, dtype=torch.bool),
+                                   torch.Generator().manual_seed(5), with_away=True)
+    tossed = (pos[:, 0] == 0) & (pos[:, 2] == 1.4)
+    assert 0.47 < away.double().mean().item() < 0.53
+    assert (tossed[away]).all() and (vel[away, 0] > 0).all()  # from the toss box, away from player 0 (x < 0)
+    assert (vel[tossed & ~away, 0] < 0).all()
+    assert 0.27 < (tossed & ~away).double().mean().item() < 0.33
+    # the same uniform decides: without away balls the toss/aimed split is the old one, ball for ball
+    old_pos, old_vel = sample_launch(TT, LaunchConfig(first_toss_share=0.3), receiver, torch.ones(n, dtype=torch.bool),
+                                     torch.Generator().manual_seed(5))
+    assert torch.equal(old_pos[~away], pos[~away]) and torch.equal(old_vel[~away], vel[~away])
+    # mirrored for a receiver on the other side; later balls are never tossed away
+    _, vel1, away1 = sample_launch(TT, cfg, torch.ones(n, dtype=torch.long), torch.ones(n, dtype=torch.bool),
+                                   torch.Generator().manual_seed(5), with_away=True)
+    assert torch.equal(away1, away) and (vel1[away1, 0] < 0).all()
+    _, _, later = sample_launch(TT, cfg, receiver, torch.zeros(n, dtype=torch.bool), torch.Generator().manual_seed(5),
+                                with_away=True)
+    assert not later.any()
+    with pytest.raises(ValueError, match="first_away_share"):
+        LaunchConfig(first_toss_share=0.6, first_away_share=0.5)
+
+
 def test_launch_stream_is_seeded():
     r = torch.tensor([0, 1, 0])
     f = torch.tensor([True, False, False])

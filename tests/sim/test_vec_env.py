@@ -93,6 +93,34 @@ def test_missed_ball_terminates_and_auto_resets():
     env.close()
 
 
+def test_ball_tossed_away_is_the_machines_then_a_real_ball_follows():
+    # every episode opens with the toss flying into the machine's half (LaunchConfig.first_away_share)
+    pre = load_sport("table_tennis", ["launch.first_toss_share=0.0", "launch.first_away_share=1.0"])
+    env = SportVecEnv(pre, 2, 1, "task", players="kinematic_racket", seed=2)
+    env.reset()
+    assert (env.rally.target_side == 1).all() and (env.rally.receiver() == -1).all()
+    assert (env._state["ball_vel"][:, 0] > 0).all()
+    relaunch_at, r_before = None, []
+    for i in range(60):
+        _, r, term, trunc, info = env.step(_parked(env))
+        assert not (term | trunc).any(), "a ball tossed away is nobody's fault"
+        if info["relaunch"][0]:
+            relaunch_at = i
+            break
+        r_before.append(float(r[0, 0]))
+    assert relaunch_at is not None
+    # it bounced in the machine's half, and the machine played 0.5 s after: ~0.36 s fall + 0.5 s
+    assert 0.75 <= (relaunch_at + 1) * env.dt <= 1.0
+    assert (env.rally.target_side == 0).all() and (env._state["ball_vel"][:, 0] < 0).all()
+    assert env.rally.hits.sum() == 0 and max(r_before) < 0.5  # no reward for a ball that is not yours
+    env.close()
+    # two-player points open with the serve whatever the setting says
+    env2 = SportVecEnv(pre, 2, 2, "rally", players="kinematic_racket", seed=2)
+    env2.reset()
+    assert env2.launch_cfg.first_away_share == 0.0 and (env2.rally.target_side == env2.rally.receiver()).all()
+    env2.close()
+
+
 def test_time_limit_truncates():
     pre = load_sport("table_tennis", ["episode.max_episode_s=0.2", "episode.max_shot_s=5.0"])
     env = SportVecEnv(pre, 2, 1, "task", players="kinematic_racket", seed=0)

@@ -87,6 +87,45 @@ def test_one_update_changes_exactly_the_methods_parameters(task_policy, tmp_path
         tr.close()
 
 
+def test_critic_starts_as_the_task_stages_critic(task_policy, tmp_path):
+    from lma_core.models.policy import Critic, RunningNorm
+    from lma_core.train.methods import InteractCritic, WidenedTaskCritic
+
+    tensors, meta = ck.load_checkpoint(task_policy)
+    task_critic = Critic(meta["arch"]["s_dim"] + meta["arch"]["g_dim"], tuple(meta["arch"]["critic_hidden"]))
+    task_critic.load_state_dict({k[len("critic."):]: v for k, v in tensors.items() if k.startswith("critic.")})
+    task_norm = RunningNorm(meta["arch"]["obs_dim"])
+    task_norm.load_state_dict({k[len("obs_norm."):]: v for k, v in tensors.items() if k.startswith("obs_norm.")})
+    tr = InteractTrainer(tiny_config(task_policy, "lma_frozen"), tmp_path)
+    try:
+        obs = tr.obs
+        n_task = tr.dims["s_dim"] + tr.dims["g_dim"]
+        for ppo in tr.ppos:
+            assert isinstance(ppo.critic, WidenedTaskCritic) and tr.arch()["critic_init"] == "task"
+            want = task_critic(task_norm(obs[:, :n_task]))
+            other = obs.clone()
+            other[:, n_task:] += 3.0 * torch.randn_like(other[:, n_task:])  # s_mi does not matter yet
+            assert torch.allclose(ppo.critic(obs), want, atol=1e-6) and torch.allclose(ppo.critic(other), want, atol=1e-6)
+            assert torch.equal(ppo.value_norm.mean, tensors["value_norm.mean"])
+        tr.iteration()  # the task columns' normaliser stays the task stage's; the s_mi one learns
+        assert torch.equal(tr.ppos[0].critic.task_norm.mean, task_norm.mean)
+        assert tr.ppos[0].critic.norm.count > 1
+    finally:
+        tr.close()
+    fresh = InteractTrainer(tiny_config(task_policy, "lma_frozen", 'critic_init="fresh"'), tmp_path / "fresh")
+    try:
+        assert all(type(p.critic) is InteractCritic for p in fresh.ppos)
+    finally:
+        fresh.close()
+    # a task-policy file exported without its critic: one clear error naming it
+    from tests.rally.task_ckpt import make_task_checkpoint
+
+    bare = make_task_checkpoint(tmp_path / "bare", prior="tiny", actor_hidden=(32,), critic=False)
+    with pytest.raises(InputFileError, match="holds no critic.*--keep-critic") as e:
+        InteractTrainer(tiny_config(bare, "lma_frozen"), tmp_path / "bare_run")
+    assert "bare.json" in str(e.value)
+
+
 def test_opponent_history_of_four_widens_s_mi(task_policy, tmp_path):
     """A.8: with 4 opponent states s_mi has 4 x 6 entries, the adjuster reads all of them."""
     tr = InteractTrainer(tiny_config(task_policy, "lma_frozen", "env.opp_history=4"), tmp_path)
