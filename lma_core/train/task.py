@@ -96,6 +96,17 @@ class TaskConfig:
     """Network sizes."""
     amp: AMPConfig = field(default_factory=AMPConfig)
     """Style reward (paper: tennis only)."""
+    init_from: str = ""
+    """Start pi_h (and its observation normaliser) from this task-policy checkpoint, e.g. a shipped
+    one, for a new run with changed settings; not its optimiser, log-std or step count. Its prior
+    must be this run's. "" = from scratch."""
+    init_critic: bool = True
+    """With ``init_from``: also take its critic and value normaliser when the file has them
+    (``lma train export --keep-critic``). Measured on the 60M-step latent table-tennis policy,
+    continued at lr 1e-4 with 20 critic-only updates first: with its own critic the training
+    return rate held 0.26-0.40 over 60 updates; with a fresh one it fell to 0.004 by update 115
+    (a fresh critic plateaued at explained variance 0.76 after 100 warm-up updates, the trained
+    one 0.85), so false is for that experiment, not for use."""
 
 
 # --- the frozen prior -------------------------------------------------------------------------
@@ -277,8 +288,32 @@ class TaskTrainer:
         actor = TaskActor(self.env.obs_dim, self.env.act_dim, cfg.net.actor_hidden, cfg.net.activation)
         critic = Critic(self.env.obs_dim, cfg.net.critic_hidden, cfg.net.activation)
         self.ppo = PPO(cfg.ppo, actor, critic, self.env.obs_dim, self.env.act_dim, device=self.device)
+        if cfg.init_from:
+            self.init_from(cfg.init_from, cfg.init_critic)
         self.obs = self.env.reset()
         self._eval_env = None
+
+    def init_from(self, path: str, with_critic: bool = True) -> None:
+        """Load pi_h, its observation normaliser and (``with_critic``, if present) the critic and
+        value normaliser of another task-policy checkpoint; the prior must be this run's."""
+        from lma_core.train.tracker import resolve_data_path
+
+        src = resolve_data_path(path)
+        tensors, meta = ck.load_checkpoint(src, expect_kind=KIND)
+        if meta.get("arch", {}).get("obs_dim") != self.env.obs_dim:
+            raise InputFileError(src, "init_from: that task policy was made for another observation size")
+        if meta.get("prior", {}).get("tensors_sha256") != self.prior_meta.get("tensors_sha256"):
+            raise InputFileError(src, f"init_from: that task policy steers prior {meta.get('prior', {}).get('path')}, "
+                                      f"not this run's {self.prior_meta.get('_path')}")
+        names = ("actor", "obs_norm") + (("critic", "value_norm") if with_critic else ())
+        for name in names:
+            part = {k[len(name) + 1:]: v for k, v in tensors.items() if k.startswith(name + ".")}
+            if part or name in ("actor", "obs_norm"):
+                try:
+                    self.ppo.modules()[name].load_state_dict(part, strict=True)
+                except RuntimeError as e:
+                    raise InputFileError(src, f"init_from: its {name} does not fit this run's network sizes "
+                                              f"({' '.join(str(e).split())[:200]})") from None
 
     def make_env(self, num_worlds: int, seed: int, style_reward: Any = None):
         """A task-mode sport env on this run's backend and device, of the prior's tier."""

@@ -241,6 +241,33 @@ def test_resume_refuses_another_prior(tmp_path, toy):
         train_task(_cfg(p2, 512), out, resume=True, prior_path=p2)
 
 
+def test_init_from_takes_pi_h_and_its_critic_but_not_the_optimiser(tmp_path, toy):
+    import dataclasses
+
+    from lma_core.errors import InputFileError
+
+    path = _prior(tmp_path)
+    src = TaskTrainer(_cfg(path, 10**9))
+    for _ in range(2):
+        src.iteration()
+    ck.save_checkpoint(tmp_path / "src", src.weights(), {**src.meta(), "kind": "task_policy", "env_steps": 1, "updates": 2})
+    weights = src.weights()
+    cfg = dataclasses.replace(_cfg(path, 10**9), init_from=str(tmp_path / "src.json"))
+    warm = TaskTrainer(cfg)
+    for name in ("actor", "obs_norm", "critic", "value_norm"):
+        got = warm.ppo.modules()[name].state_dict()
+        assert all(torch.equal(got[k], weights[f"{name}.{k}"]) for k in got), name
+    assert warm.updates == 0 and not warm.ppo.optimizer.state  # a new run: no Adam moments, no steps
+    cold = TaskTrainer(dataclasses.replace(cfg, init_critic=False))
+    assert torch.equal(cold.ppo.actor.net.out.weight, src.ppo.actor.net.out.weight)
+    assert not torch.equal(cold.ppo.critic.net.out.weight, src.ppo.critic.net.out.weight)
+    # another prior: refused with the file named
+    other = _prior(tmp_path / "other", 1)
+    with pytest.raises(InputFileError, match="init_from: that task policy steers prior") as e:
+        TaskTrainer(dataclasses.replace(_cfg(other, 10**9), init_from=str(tmp_path / "src.json")))
+    assert "src.json" in str(e.value)
+
+
 def test_amp_reward_enters_through_the_style_hook(tmp_path, toy, monkeypatch):
     built = {}
 
