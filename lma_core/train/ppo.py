@@ -305,6 +305,15 @@ class PPO:
         out["log_std"] = self.log_std.detach()
         return out
 
+    def load_modules(self, tensors: dict[str, torch.Tensor], names: tuple[str, ...],
+                     required: tuple[str, ...] = ("actor", "obs_norm")) -> None:
+        """Warm start: load the named modules from flat ``tensors`` (strict per module); a module the
+        tensors do not hold stays as it is unless it is ``required`` (a torch RuntimeError then)."""
+        for name in names:
+            part = {k[len(name) + 1:]: v for k, v in tensors.items() if k.startswith(name + ".")}
+            if part or name in required:
+                self.modules()[name].load_state_dict(part, strict=True)
+
     def load_state_tensors(self, tensors: dict[str, torch.Tensor]) -> None:
         """Inverse of state_tensors (strict: missing or extra names are errors)."""
         for name, m in self.modules().items():

@@ -305,15 +305,11 @@ class TaskTrainer:
         if meta.get("prior", {}).get("tensors_sha256") != self.prior_meta.get("tensors_sha256"):
             raise InputFileError(src, f"init_from: that task policy steers prior {meta.get('prior', {}).get('path')}, "
                                       f"not this run's {self.prior_meta.get('_path')}")
-        names = ("actor", "obs_norm") + (("critic", "value_norm") if with_critic else ())
-        for name in names:
-            part = {k[len(name) + 1:]: v for k, v in tensors.items() if k.startswith(name + ".")}
-            if part or name in ("actor", "obs_norm"):
-                try:
-                    self.ppo.modules()[name].load_state_dict(part, strict=True)
-                except RuntimeError as e:
-                    raise InputFileError(src, f"init_from: its {name} does not fit this run's network sizes "
-                                              f"({' '.join(str(e).split())[:200]})") from None
+        try:
+            self.ppo.load_modules(tensors, ("actor", "obs_norm") + (("critic", "value_norm") if with_critic else ()))
+        except RuntimeError as e:
+            raise InputFileError(src, f"init_from: its networks do not fit this run's sizes "
+                                      f"({' '.join(str(e).split())[:200]})") from None
 
     def make_env(self, num_worlds: int, seed: int, style_reward: Any = None):
         """A task-mode sport env on this run's backend and device, of the prior's tier."""

@@ -141,10 +141,7 @@ class TrackerTrainer:
             from lma_core.errors import InputFileError
 
             raise InputFileError(path, "init_from: that tracker was made for other observation or action sizes")
-        for name, module in self.ppo.modules().items():  # an exported tracker has no critic: it stays fresh
-            part = {k[len(name) + 1:]: v for k, v in tensors.items() if k.startswith(name + ".")}
-            if part or name in ("actor", "obs_norm"):
-                module.load_state_dict(part, strict=True)
+        self.ppo.load_modules(tensors, tuple(self.ppo.modules()))  # an exported tracker has no critic: it stays fresh
 
     def make_env(self, num_envs: int, library, seed: int, **kw) -> TrackingEnv:
         """A TrackingEnv on this run's backend and device."""
